@@ -1,0 +1,36 @@
+"""A plain, non-editable install run from another folder still finds the shipped URDF."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.slow
+def test_non_editable_install_loads_two_link(tmp_path):
+    target = tmp_path / "site"
+    cmd = [sys.executable, "-m", "pip", "install", "--no-deps", "--quiet", "--target", str(target), str(ROOT)]
+    if all(importlib.util.find_spec(m) is not None for m in ("setuptools", "wheel")):
+        cmd.insert(4, "--no-build-isolation")
+    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300)
+    assert (target / "pdtilc_pin" / "urdf" / "two_link_arm.urdf").is_file()
+    script = (
+        "import pdtilc_pin, pathlib; "
+        "r = pdtilc_pin.load_robot('two_link'); "
+        "print(pathlib.Path(pdtilc_pin.__file__).parent); print(r.urdf_path); print(r.total_mass)"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["PYTHONPATH"] = str(target)
+    out = subprocess.run(
+        [sys.executable, "-c", script], check=True, cwd=tmp_path, capture_output=True, text=True, env=env
+    ).stdout.split("\n")
+    assert Path(out[0]).is_relative_to(target), out
+    assert Path(out[1]).is_relative_to(target), out
+    assert float(out[2]) == 15.0
