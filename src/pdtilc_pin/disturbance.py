@@ -1,0 +1,71 @@
+"""External joint-torque disturbances d(t) added to the plant: M·q̈ + h = u + d.
+
+A disturbance is any callable ``d(t)`` or ``d(t, q, v)`` returning joint torques [N·m].
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+
+import numpy as np
+
+from .exceptions import ShapeError
+
+__all__ = ["PaperDisturbance", "paper_disturbance"]
+
+
+class PaperDisturbance:
+    """The paper's Case 2 disturbance d(t) = [3·sin t, 1 − e^(−t)] [N·m]."""
+
+    n = 2
+
+    def __call__(self, t: float) -> np.ndarray:
+        """d(t) [N·m]."""
+        return np.array([3.0 * np.sin(t), 1.0 - np.exp(-t)])
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        """d on a grid, ``len(times) × 2``."""
+        times = np.asarray(times, dtype=float)
+        return np.column_stack([3.0 * np.sin(times), 1.0 - np.exp(-times)])
+
+    def __repr__(self) -> str:
+        return "paper_disturbance"
+
+
+paper_disturbance = PaperDisturbance()
+"""d(t) = [3·sin t, 1 − e^(−t)] [N·m], the paper's Case 2."""
+
+
+def depends_on_state(disturbance: Callable[..., object]) -> bool:
+    """True for ``d(t, q, v)``, False for ``d(t)``."""
+    if hasattr(disturbance, "sample"):
+        return False
+    try:
+        params = inspect.signature(disturbance).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    return len(positional) >= 3 or any(p.kind == p.VAR_POSITIONAL for p in params)
+
+
+def sample_disturbance(disturbance: Callable[..., object], times: np.ndarray, n: int) -> np.ndarray:
+    """Evaluate a time-only disturbance on a grid and check it gives n torques."""
+    if hasattr(disturbance, "sample"):
+        out = np.asarray(disturbance.sample(times), dtype=float)
+    else:
+        out = np.array([np.asarray(disturbance(t), dtype=float) for t in times])
+    if out.shape != (len(times), n):
+        raise ShapeError(
+            f"disturbance {disturbance!r} gives shape {out.shape[1:] if out.ndim > 1 else out.shape} per "
+            f"sample; the robot has {n} joints, so ({n},) is expected"
+        )
+    return out
+
+
+def check_state_disturbance(value: object, n: int, disturbance: object) -> np.ndarray:
+    """Check one value of a state-dependent disturbance."""
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (n,):
+        raise ShapeError(f"disturbance {disturbance!r} returned shape {arr.shape}; ({n},) is expected")
+    return arr

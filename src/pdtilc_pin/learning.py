@@ -1,0 +1,138 @@
+"""A learning run: trials in sequence, each starting from its own initial state.
+
+Trial k+1 is driven by the closed-loop law with the memory u_k, the torque applied
+at each sample of trial k (u_0 ≡ 0). Initial states default to the paper's
+``x0 = (rand(2n) − 0.5)·10``, drawn with ``numpy.random.default_rng(seed)``.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+
+from .exceptions import ConvergenceConditionWarning, DivergenceError, ParameterError, ShapeError
+from .laws import LearningLaw
+from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
+from .results import ILCResult
+from .robot import Robot
+from .simulate import DEFAULT_DIVERGENCE_BOUND, TimeGrid, simulate_trial
+from .surface import PredefinedTimeSurface
+
+__all__ = ["ProgressPrinter", "paper_initial_states", "run_ilc"]
+
+ProgressFn = Callable[[int, int, "ILCResult"], None]
+
+
+def paper_initial_states(trials: int, n: int, seed: int | None = None, spread: float = 10.0) -> np.ndarray:
+    """The paper's x0 = (rand(2n) − 0.5)·spread per trial: q(0), q̇(0) uniform in ±spread/2."""
+    rng = np.random.default_rng(seed)
+    return (rng.random((trials, 2 * n)) - 0.5) * spread
+
+
+class ProgressPrinter:
+    """Default progress display: one line per finished trial on stderr."""
+
+    def __init__(self, label: str = "", stream: object = None) -> None:
+        self.label = label
+        self.stream = stream if stream is not None else sys.stderr
+        self._start = time.perf_counter()
+
+    def __call__(self, k: int, total: int, result: ILCResult) -> None:
+        """Print trial k of total, its mean |e| after Ts and the elapsed time."""
+        mae = result.metrics[-1].mae_after_ts
+        elapsed = time.perf_counter() - self._start
+        eta = elapsed / k * (total - k)
+        bar = "#" * int(20 * k / total)
+        print(
+            f"{self.label}[{bar:<20}] trial {k}/{total}  mean|e| after Ts = "
+            + ", ".join(f"{x:.2e}" for x in mae)
+            + f" rad  ({elapsed:.1f} s, ~{eta:.0f} s left)",
+            file=self.stream,
+            flush=True,
+        )
+
+
+def run_ilc(
+    robot: Robot,
+    reference: object,
+    surface: PredefinedTimeSurface,
+    law: LearningLaw,
+    *,
+    trials: int,
+    duration: float,
+    dt: float = 1e-3,
+    initial_states: np.ndarray | None = None,
+    seed: int | None = None,
+    disturbance: Callable[..., object] | None = None,
+    progress: ProgressFn | bool | None = None,
+    divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
+    settle_tol: float = DEFAULT_SETTLE_TOL,
+    transient_s: float = DEFAULT_TRANSIENT_S,
+) -> ILCResult:
+    """Run ``trials`` learning trials of ``duration`` seconds and return an :class:`ILCResult`.
+
+    Args:
+        initial_states: ``trials × 2n`` array (q then q̇ per row); None draws the
+            paper's random states from ``seed``.
+        disturbance: d(t) or d(t, q, v) [N·m] added to the joint torques.
+        progress: a callable ``(k, trials, result_so_far)``, True for the default
+            printer, or None/False for silence.
+
+    Raises:
+        ParameterError, ShapeError: bad arguments (named in the message).
+        DivergenceError: a trial diverged; ``err.partial`` holds the finished trials.
+    """
+    n = robot.nv
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
+    grid = TimeGrid(float(duration), float(dt))
+    if not surface.Ts < duration:
+        raise ParameterError(
+            f"the predefined time Ts = {surface.Ts!r} s must be shorter than the trial duration "
+            f"{duration!r} s, or no error after Ts is measured"
+        )
+    if law.n != n:
+        raise ShapeError(f"the learning law is sized for {law.n} joints; robot {robot.name!r} has {n}")
+    if initial_states is None:
+        x0s = paper_initial_states(int(trials), n, seed)
+    else:
+        x0s = np.asarray(initial_states, dtype=float)
+        if x0s.shape != (trials, 2 * n):
+            raise ShapeError(
+                f"initial_states must have shape ({trials}, {2 * n}) (trials × (q, q̇)), got shape {x0s.shape}"
+            )
+    if progress is True:
+        progress = ProgressPrinter()
+    result = ILCResult.empty(
+        robot=robot, reference=reference, surface=surface, law=law, dt=grid.dt, duration=grid.duration,
+        disturbance=disturbance, seed=seed if initial_states is None else None,
+    )
+    memory = None
+    for k in range(1, int(trials) + 1):
+        try:
+            trial = simulate_trial(
+                robot, reference, surface, law, x0s[k - 1], memory, grid,
+                disturbance=disturbance, divergence_bound=divergence_bound, trial_index=k,
+            )
+        except DivergenceError as err:
+            err.partial = result
+            raise
+        metrics = trial_metrics(trial, surface, settle_tol=settle_tol, transient_s=transient_s)
+        if metrics.rho_max >= 1.0:
+            where = int(np.argmax(trial.rho >= 1.0))
+            warnings.warn(
+                ConvergenceConditionWarning(
+                    f"trial {k}: ρ((I − M⁻¹·H2)⁻¹) = {trial.rho[where]:.4g} ≥ 1 at t = {trial.t[where]:.4g} s "
+                    f"(max {metrics.rho_max:.4g}); Theorem 3's convergence condition fails: raise H2"
+                ),
+                stacklevel=2,
+            )
+        result.append(trial, metrics)
+        memory = trial.u
+        if progress:
+            progress(k, int(trials), result)
+    return result

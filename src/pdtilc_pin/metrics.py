@@ -1,0 +1,113 @@
+"""Per-trial figures: the paper's mean absolute error after Ts, settling, torque, ρ.
+
+All are computed from a :class:`~pdtilc_pin.simulate.Trial` on its sample grid.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .simulate import Trial
+from .surface import PredefinedTimeSurface
+
+__all__ = ["DEFAULT_SETTLE_TOL", "DEFAULT_TRANSIENT_S", "TrialMetrics", "trial_metrics"]
+
+DEFAULT_SETTLE_TOL = 1e-3
+"""|e| [rad] below which a joint counts as settled (measured settling time)."""
+
+DEFAULT_TRANSIENT_S = 2.0
+"""Length [s] of the initial transient excluded from ``peak_torque_after_transient``."""
+
+
+@dataclass(frozen=True)
+class TrialMetrics:
+    """Figures of one trial, per joint (lists of n floats) unless stated.
+
+    Attributes:
+        mae_after_ts: mean |e| over t ∈ [Ts, T] [rad] (the paper's "average absolute error").
+        max_error_after_ts: max |e| over [Ts, T] [rad].
+        rms_surface: RMS of S over the whole trial [rad/s].
+        settling_time: first time after which |e| stays below ``settle_tol`` [s]
+            (inf if never).
+        settling_bound: (2·Ts/π)·arctan(√(b/a)·|e0|^λ) for this trial's e(0) [s].
+        peak_torque: max |u| over the trial [N·m].
+        peak_torque_after_transient: max |u| over [transient_s, T] [N·m].
+        rho_max: max over the trial of ρ((I − M⁻¹·H2)⁻¹) (a scalar).
+        settle_tol, transient_s: the thresholds used [rad], [s].
+    """
+
+    mae_after_ts: list[float]
+    max_error_after_ts: list[float]
+    rms_surface: list[float]
+    settling_time: list[float]
+    settling_bound: list[float]
+    peak_torque: list[float]
+    peak_torque_after_transient: list[float]
+    rho_max: float
+    settle_tol: float
+    transient_s: float
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain dict (JSON-ready; inf is written as the string "inf")."""
+        return {k: _jsonable(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, object]) -> TrialMetrics:
+        """Inverse of :meth:`to_dict`."""
+        return cls(**{k: _unjson(v) for k, v in d.items()})
+
+
+def _jsonable(v: object) -> object:
+    if isinstance(v, list):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float) and not np.isfinite(v):
+        return str(v)
+    return v
+
+
+def _unjson(v: object) -> object:
+    if isinstance(v, list):
+        return [_unjson(x) for x in v]
+    if isinstance(v, str):
+        return float(v)
+    return v
+
+
+def settling_times(t: np.ndarray, e: np.ndarray, tol: float) -> np.ndarray:
+    """Per joint, the first sample time after which |e| ≤ tol for good (inf if it ends above)."""
+    out = np.full(e.shape[1], np.inf)
+    above = np.abs(e) > tol
+    for j in range(e.shape[1]):
+        idx = np.flatnonzero(above[:, j])
+        if len(idx) == 0:
+            out[j] = t[0]
+        elif idx[-1] < len(t) - 1:
+            out[j] = t[idx[-1] + 1]
+    return out
+
+
+def trial_metrics(
+    trial: Trial,
+    surface: PredefinedTimeSurface,
+    *,
+    settle_tol: float = DEFAULT_SETTLE_TOL,
+    transient_s: float = DEFAULT_TRANSIENT_S,
+) -> TrialMetrics:
+    """Compute :class:`TrialMetrics` for one trial (Ts from the surface)."""
+    after = trial.t >= surface.Ts - 1e-12
+    late = trial.t >= transient_s - 1e-12
+    abs_e = np.abs(trial.e)
+    return TrialMetrics(
+        mae_after_ts=abs_e[after].mean(axis=0).tolist(),
+        max_error_after_ts=abs_e[after].max(axis=0).tolist(),
+        rms_surface=np.sqrt(np.mean(trial.s**2, axis=0)).tolist(),
+        settling_time=settling_times(trial.t, trial.e, settle_tol).tolist(),
+        settling_bound=surface.settling_time(trial.e[0]).tolist(),
+        peak_torque=np.abs(trial.u).max(axis=0).tolist(),
+        peak_torque_after_transient=np.abs(trial.u[late]).max(axis=0).tolist(),
+        rho_max=float(np.max(trial.rho)),
+        settle_tol=float(settle_tol),
+        transient_s=float(transient_s),
+    )

@@ -1,0 +1,215 @@
+"""One learning trial: fixed-step RK4 of the arm under the closed-loop learning law.
+
+At every integrator stage, with e = q − q_d and w = S0·exp(−α·t)::
+
+    S      = ė + φ(e) − w
+    u0     = u_k(t) + H1·S + H2·(−q̈_d + φ'(e)·ė + α·w)
+    (M(q) − H2)·q̈ = u0 + d − h(q, q̇)          (the algebraic loop, solved exactly)
+    u      = u0 + H2·q̈
+
+The controller uses only measured q, q̇, q̈; M and h belong to the true plant.
+u_k is stored on the sample grid and interpolated linearly inside a step; the u
+applied at each grid point becomes the next trial's memory.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .disturbance import check_state_disturbance, depends_on_state, sample_disturbance
+from .exceptions import DivergenceError, ParameterError, ShapeError
+from .laws import LearningLaw
+from .reference import sample_reference
+from .robot import Robot
+from .surface import PredefinedTimeSurface
+
+__all__ = ["DEFAULT_DIVERGENCE_BOUND", "Trial", "TimeGrid", "simulate_trial"]
+
+DEFAULT_DIVERGENCE_BOUND = 1.0e4
+"""A trial diverges when some |q| [rad] or |q̇| [rad/s] exceeds this, or turns non-finite."""
+
+
+@dataclass(frozen=True)
+class TimeGrid:
+    """The sample grid t_i = i·dt, i = 0..N, and its half-step grid for RK4 stages."""
+
+    duration: float
+    dt: float
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise ParameterError(f"dt must be > 0 [s], got {self.dt!r}")
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError(f"duration must be > 0 [s], got {self.duration!r}")
+        steps = self.duration / self.dt
+        if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+            raise ParameterError(
+                f"duration {self.duration!r} s must be a whole number of steps dt = {self.dt!r} s "
+                f"(it is {steps:.6g} steps)"
+            )
+
+    @property
+    def steps(self) -> int:
+        """Number of steps N."""
+        return int(round(self.duration / self.dt))
+
+    @property
+    def times(self) -> np.ndarray:
+        """t_i [s], N + 1 samples."""
+        return np.arange(self.steps + 1) * self.dt
+
+    @property
+    def half_times(self) -> np.ndarray:
+        """t_j = j·dt/2 [s], 2N + 1 samples: the RK4 stage times."""
+        return np.arange(2 * self.steps + 1) * (0.5 * self.dt)
+
+
+@dataclass(eq=False)
+class Trial:
+    """One simulated trial on the sample grid (N + 1 samples, n joints).
+
+    Attributes:
+        t: times [s]; q, v, qdd: joint positions, velocities, accelerations
+        [rad, rad/s, rad/s²]; u: applied torque [N·m]; e, edot: tracking error and
+        its rate; s, sdot: sliding surface S and Ṡ; rho: ρ((I − M⁻¹·H2)⁻¹) at each
+        sample; x0: initial state (q then v); s0: S0 = ė(0) + φ(e(0)).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    qdd: np.ndarray
+    u: np.ndarray
+    e: np.ndarray
+    edot: np.ndarray
+    s: np.ndarray
+    sdot: np.ndarray
+    rho: np.ndarray
+    x0: np.ndarray
+    s0: np.ndarray
+
+    ARRAYS = ("t", "q", "v", "qdd", "u", "e", "edot", "s", "sdot", "rho", "x0", "s0")
+
+
+def simulate_trial(
+    robot: Robot,
+    reference: object,
+    surface: PredefinedTimeSurface,
+    law: LearningLaw,
+    x0: np.ndarray,
+    u_memory: np.ndarray | None,
+    grid: TimeGrid,
+    *,
+    disturbance: Callable[..., object] | None = None,
+    divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
+    trial_index: int = 1,
+) -> Trial:
+    """Run one trial from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0).
+
+    Raises:
+        DivergenceError: the state turned non-finite or left ``divergence_bound``
+            (the message gives the trial and the time).
+    """
+    n = robot.nv
+    if law.n != n:
+        raise ShapeError(f"the learning law is sized for {law.n} joints; robot {robot.name!r} has {n}")
+    x0 = np.asarray(x0, dtype=float)
+    if x0.shape != (2 * n,):
+        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
+    if not np.all(np.isfinite(x0)):
+        raise ParameterError(f"initial state must be finite, got {x0.tolist()}")
+    steps = grid.steps
+    if u_memory is None:
+        u_memory = np.zeros((steps + 1, n))
+    if u_memory.shape != (steps + 1, n):
+        raise ShapeError(f"u_memory must have shape ({steps + 1}, {n}), got {u_memory.shape}")
+
+    half = grid.half_times
+    qd, vd, ad = sample_reference(reference, half, n)
+    decay = surface.decay(half)
+    u_half = np.empty((2 * steps + 1, n))
+    u_half[0::2] = u_memory
+    u_half[1::2] = 0.5 * (u_memory[:-1] + u_memory[1:])
+    state_dist = disturbance is not None and depends_on_state(disturbance)
+    if disturbance is None:
+        d_half = np.zeros((2 * steps + 1, n))
+    elif state_dist:
+        d_half = None
+    else:
+        d_half = sample_disturbance(disturbance, half, n)
+
+    q0, v0 = x0[:n], x0[n:]
+    s0 = surface.initial_value(q0 - qd[0], v0 - vd[0])
+    model, data = robot.model, robot.data
+    K = law.acceleration_gain
+    c, a, b, lam, alpha, eps = surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps
+
+    def stage(q: np.ndarray, v: np.ndarray, j: int) -> tuple[np.ndarray, ...]:
+        e = q - qd[j]
+        ed = v - vd[j]
+        ae = np.abs(e)
+        phi = c * np.sign(e) * (a * ae ** (1.0 - lam) + b * ae ** (1.0 + lam))
+        dphi = c * (a * (1.0 - lam) * np.maximum(ae, eps) ** (-lam) + b * (1.0 + lam) * ae**lam)
+        w = s0 * decay[j]
+        s = ed + phi - w
+        sdot_rest = -ad[j] + dphi * ed + alpha * w
+        u0 = law.affine_input(u_half[j], s, sdot_rest)
+        m = pin.crba(model, data, q)
+        m = np.triu(m) + np.triu(m, 1).T
+        h = pin.nonLinearEffects(model, data, q, v)
+        dist = check_state_disturbance(disturbance(half[j], q, v), n, disturbance) if state_dist else d_half[j]
+        qdd = np.linalg.solve(m - K, u0 + dist - h)
+        return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd
+
+    out = {name: np.empty((steps + 1, n)) for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")}
+    q, v = q0.copy(), v0.copy()
+    dt = grid.dt
+    for i in range(steps + 1):
+        j = 2 * i
+        try:
+            a1, u, e, ed, s, sd = stage(q, v, j)
+        except np.linalg.LinAlgError as err:
+            raise DivergenceError(
+                f"trial {trial_index}: M(q) − H2 is singular at t = {half[j]:.6g} s ({err})",
+                trial=trial_index, time=float(half[j]),
+            ) from err
+        for name, value in (("q", q), ("v", v), ("qdd", a1), ("u", u), ("e", e), ("edot", ed), ("s", s),
+                            ("sdot", sd)):
+            out[name][i] = value
+        if i == steps:
+            break
+        a2 = stage(q + 0.5 * dt * v, v + 0.5 * dt * a1, j + 1)[0]
+        v2 = v + 0.5 * dt * a1
+        v3 = v + 0.5 * dt * a2
+        a3 = stage(q + 0.5 * dt * v2, v3, j + 1)[0]
+        v4 = v + dt * a3
+        a4 = stage(q + dt * v3, v4, j + 2)[0]
+        q = q + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+        v = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or max(
+            np.abs(q).max(), np.abs(v).max()
+        ) > divergence_bound:
+            t_fail = (i + 1) * dt
+            raise DivergenceError(
+                f"trial {trial_index} diverged at t = {t_fail:.6g} s: max |q| = {np.abs(q).max():.3g} rad, "
+                f"max |q̇| = {np.abs(v).max():.3g} rad/s (bound {divergence_bound:g}; non-finite counts too)",
+                trial=trial_index, time=float(t_fail),
+            )
+    rho = _rho_along(robot, law, out["q"])
+    return Trial(t=grid.times, rho=rho, x0=x0.copy(), s0=s0, **out)
+
+
+def _rho_along(robot: Robot, law: LearningLaw, q: np.ndarray) -> np.ndarray:
+    """ρ((I − M⁻¹·H2)⁻¹) at each sample, batched over the trial (NaN for laws without ρ)."""
+    rho_fn = getattr(law, "rho", None)
+    if rho_fn is None:
+        return np.full(len(q), np.nan)
+    minv = np.empty((len(q), robot.nv, robot.nv))
+    for i, qi in enumerate(q):
+        m = pin.computeMinverse(robot.model, robot.data, qi)
+        minv[i] = np.triu(m) + np.triu(m, 1).T
+    return np.asarray(rho_fn(minv), dtype=float)
