@@ -1,0 +1,172 @@
+"""The ``pdtilc`` console script: ``pdtilc paper``, ``pdtilc run``, ``pdtilc robots``, ``pdtilc view``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .exceptions import PdtilcError
+from .learning import ProgressPrinter
+from .paper import (
+    LAMBDA_READINGS,
+    PAPER_DURATION,
+    PAPER_MAE_CLAIM,
+    PAPER_TORQUE_CLAIM,
+    PAPER_TRIALS,
+    PaperSetup,
+    evaluate_claims,
+    run_paper_case,
+)
+from .plots import write_figures
+from .report import console_table, write_report
+from .results import ILCResult
+
+__all__ = ["main"]
+
+
+def _lam_label(lam: float) -> str:
+    return "1/7" if abs(lam - 1 / 7) < 1e-12 else f"{lam:g}"
+
+
+def _paper(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cases = [1, 2] if args.case == "all" else [int(args.case)]
+    setup = PaperSetup(lam=args.lam, dt=args.dt)
+    start = time.perf_counter()
+    runs: dict[str, ILCResult] = {}
+    for case in cases:
+        label = f"Case {case}"
+        print(f"== {label}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
+              f"{args.duration:g} s, λ = {_lam_label(args.lam)}", file=sys.stderr)
+        result = run_paper_case(
+            case, trials=args.trials, duration=args.duration, lam=args.lam, seed=args.seed, setup=setup,
+            progress=ProgressPrinter(f"{label} "),
+        )
+        result.save(out / f"case{case}")
+        runs[label] = result
+        print(f"\n{label} (λ = {_lam_label(args.lam)}, T = {args.duration:g} s)\n{console_table(result)}\n")
+
+    sections: list[tuple[str, str]] = []
+    if not args.no_sensitivity:
+        sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
+    sections.append(("Torque against gravity", _gravity_note(setup)))
+    sections.append(("Choices made where the paper is ambiguous", _ambiguities(args)))
+    figures = write_figures(out, runs, mae_threshold=PAPER_MAE_CLAIM, torque_limits=PAPER_TORQUE_CLAIM)
+    if args.html:
+        from .visualize import export_html
+
+        figures_html = export_html(runs, out / "trials.html", robot=setup.robot)
+        print(f"wrote {figures_html}", file=sys.stderr)
+    claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"))
+    report = write_report(
+        out / "REPORT.md", "Predefined-time PD-type ILC: the paper's experiment reproduced", runs,
+        claims=claims, sections=sections, figures=figures,
+    )
+    for c in claims:
+        print(f"[{c.verdict:>11}] {c.claim}: {c.measured}")
+    print(f"\nwrote {report} and {len(figures)} figures into {out} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+def _sensitivity(
+    args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup
+) -> str:
+    lines = ["Same seed and initial states as the main run; mean |e| over [Ts, T] at the last trial [rad].", "",
+             "| variant | " + " | ".join(f"Case {c} j1 | Case {c} j2" for c in cases) + " |",
+             "|---|" + "---|---|" * len(cases)]
+    variants = [(f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS]
+    variants.append((f"λ = {_lam_label(args.lam)}, T = 30 s (Table 2)", args.lam, 30.0))
+    for label, lam, duration in variants:
+        cells = []
+        for case in cases:
+            if abs(lam - args.lam) < 1e-12 and duration == args.duration:
+                result = runs[f"Case {case}"]
+            else:
+                result = run_paper_case(
+                    case, trials=args.trials, duration=duration, lam=lam, seed=args.seed, setup=setup,
+                    progress=ProgressPrinter(f"sensitivity {label}, Case {case} "),
+                )
+            cells += [f"{x:.2e}" for x in result.mae_after_ts[-1]]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _gravity_note(setup: PaperSetup) -> str:
+    t = np.linspace(0.0, 2 * np.pi / 3, 2001)
+    qd, _, ad = setup.reference.sample(t)
+    g1 = np.array([setup.robot.gravity_torque(q)[0] for q in qd])
+    tau = np.array([setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, *setup.reference.sample(t)[1:])])
+    return (
+        f"Along the reference, gravity alone on joint 1 ranges over |g1| ∈ [{np.abs(g1).min():.1f}, "
+        f"{np.abs(g1).max():.1f}] N·m and the exact inverse-dynamics torque peaks at "
+        f"|τ1| = {np.abs(tau[:, 0]).max():.1f} N·m, |τ2| = {np.abs(tau[:, 1]).max():.1f} N·m. "
+        f"A controller that tracks q_d must apply at least this, so the paper's 'below "
+        f"{PAPER_TORQUE_CLAIM[0]:g} N·m' for u1 cannot hold for the Table 1 arm; the model was not tuned to meet it."
+    )
+
+
+def _ambiguities(args: argparse.Namespace) -> str:
+    return "\n".join([
+        f"- Trial length: the text says 20 s, Table 2 says 30 s; this run used {args.duration:g} s "
+        "(30 s is in the sensitivity table).",
+        f"- 'p = 7' is not a valid λ ∈ (0, 1); this run used λ = {_lam_label(args.lam)} "
+        "(1/7 and 0.7 are in the sensitivity table).",
+        f"- Integrator: not given in the paper; fixed-step RK4 at dt = {args.dt:g} s.",
+        "- The surface keeps the exponential term for the whole trial (tΔ = never): the paper's switch at tΔ "
+        "makes S jump, which the H2·Ṡ term turns into an impulse.",
+        "- The printed D and C matrices have typos; the arm is the textbook (Spong) model with a symmetric "
+        "inertia matrix (DESIGN.md §1).",
+        "- The algebraic loop of the closed-loop law is solved exactly with measured q̈: (M − H2)·q̈ = u0 + d − h.",
+    ])
+
+
+def _robots(args: argparse.Namespace) -> int:
+    from .robot import available_robots, load_robot
+
+    print(f"{'name':<12} {'DOF':>4} {'mass [kg]':>10}  joints")
+    for name in available_robots():
+        robot = load_robot(name)
+        locked = f"  (locked: {', '.join(robot.locked_joints)})" if robot.locked_joints else ""
+        print(f"{name:<12} {robot.nv:>4} {robot.total_mass:>10.3f}  {', '.join(robot.joint_names)}{locked}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``pdtilc``."""
+    parser = argparse.ArgumentParser(prog="pdtilc", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("paper", help="reproduce the paper's experiment (Case 1 and Case 2)")
+    p.add_argument("--case", choices=["1", "2", "all"], default="all")
+    p.add_argument("--trials", type=int, default=PAPER_TRIALS)
+    p.add_argument("--duration", type=float, default=PAPER_DURATION, help="trial length T [s] (default 20)")
+    p.add_argument("--lam", type=float, default=0.5, help="surface exponent λ in (0, 1) (default 0.5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random initial states")
+    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
+    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--no-sensitivity", action="store_true", help="skip the λ and T = 30 s sensitivity runs")
+    p.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
+    p.set_defaults(func=_paper)
+
+    r = sub.add_parser("robots", help="list the robots that load, with DOF and mass")
+    r.set_defaults(func=_robots)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``pdtilc`` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PdtilcError as err:
+        print(f"pdtilc: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,161 @@
+"""PNG figures of a learning run, shaped like the paper's Figures 3–11 (matplotlib, Agg)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
+
+from .results import ILCResult  # noqa: E402
+
+__all__ = ["plot_control", "plot_mae", "plot_settling", "plot_tracking", "write_figures"]
+
+
+def _reference_on(result: ILCResult, k: int) -> np.ndarray:
+    """q_d on trial k's grid: q − e (exact, no need to rebuild the reference)."""
+    trial = result.trials[k - 1]
+    return trial.q - trial.e
+
+
+def _joint_label(result: ILCResult, j: int) -> str:
+    names = result.meta.get("joint_names") or []
+    return names[j] if j < len(names) else f"joint {j + 1}"
+
+
+def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: str) -> Path:
+    """Each joint against its reference, one row per trial (paper Figs. 3–7, 10)."""
+    trials = [k for k in trials if 1 <= k <= len(result)]
+    n = result.trials[0].q.shape[1]
+    cols = min(n, 4)
+    rows_per_trial = int(np.ceil(n / cols))
+    fig, axes = plt.subplots(
+        len(trials) * rows_per_trial, cols, figsize=(4.2 * cols, 2.3 * len(trials) * rows_per_trial),
+        squeeze=False, sharex=True,
+    )
+    ts = result.surface.Ts
+    for r, k in enumerate(trials):
+        trial = result.trials[k - 1]
+        qd = _reference_on(result, k)
+        for j in range(rows_per_trial * cols):
+            ax = axes[r * rows_per_trial + j // cols][j % cols]
+            if j >= n:
+                ax.axis("off")
+                continue
+            ax.plot(trial.t, qd[:, j], "k--", lw=1.2, label="reference")
+            ax.plot(trial.t, trial.q[:, j], lw=1.0, label="joint")
+            ax.axvline(ts, color="r", lw=0.8, ls=":", label="Ts")
+            ax.set_title(f"trial {k}: {_joint_label(result, j)}", fontsize=9)
+            ax.set_ylabel("q [rad]", fontsize=8)
+            lo, hi = np.percentile(qd[:, j], [0, 100])
+            pad = max(0.5, 0.5 * (hi - lo))
+            ax.set_ylim(min(lo - pad, trial.q[:, j].min()), max(hi + pad, trial.q[:, j].max()))
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    axes[0][0].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_mae(results: Mapping[str, ILCResult], path: Path, threshold: float | None = None) -> Path:
+    """Mean |e| after Ts against trial, log scale, per joint and run (paper Figs. 8, 11)."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    markers = "os^vD<>ph"
+    for c, (label, result) in enumerate(results.items()):
+        mae = result.mae_after_ts
+        k = np.arange(1, len(result) + 1)
+        for j in range(mae.shape[1]):
+            ax.semilogy(
+                k, mae[:, j], marker=markers[j % len(markers)], color=f"C{c}",
+                ls=["-", "--", ":", "-."][j % 4], label=f"{label}: {_joint_label(result, j)}",
+            )
+    if threshold is not None:
+        ax.axhline(threshold, color="r", lw=0.8, ls=":", label=f"paper's claim ({threshold:g} rad)")
+    ax.set_xlabel("trial k")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel("mean |e| over [Ts, T] [rad]")
+    ax.set_title("Iterative convergence of the mean absolute error after Ts")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_control(result: ILCResult, k: int, path: Path, title: str, limits: Sequence[float] | None = None) -> Path:
+    """Applied torque at trial k (paper Fig. 9), with optional claimed bounds per joint."""
+    trial = result.trials[k - 1]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for j in range(trial.u.shape[1]):
+        ax.plot(trial.t, trial.u[:, j], lw=1.0, label=f"u{j + 1} ({_joint_label(result, j)})")
+        if limits is not None and j < len(limits):
+            ax.axhline(limits[j], color=f"C{j}", lw=0.7, ls=":")
+            ax.axhline(-limits[j], color=f"C{j}", lw=0.7, ls=":")
+    peak = np.abs(trial.u[trial.t >= 0.5]).max() if np.any(trial.t >= 0.5) else np.abs(trial.u).max()
+    ax.set_ylim(-1.15 * peak, 1.15 * peak)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("u [N·m]")
+    ax.set_title(title + " (axis clipped to t ≥ 0.5 s peak)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_settling(result: ILCResult, path: Path, title: str) -> Path:
+    """Measured settling time against the predefined-time bound, per trial and joint."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    k = np.arange(1, len(result) + 1)
+    measured, bound = result.settling_time, result.settling_bound
+    for j in range(measured.shape[1]):
+        shown = np.where(np.isfinite(measured[:, j]), measured[:, j], np.nan)
+        ax.plot(k, shown, "o-", color=f"C{j}", label=f"measured, {_joint_label(result, j)}")
+        ax.plot(k, bound[:, j], "x:", color=f"C{j}", label=f"bound t_s(e0), {_joint_label(result, j)}")
+    ax.axhline(result.surface.Ts, color="r", lw=0.8, label="Ts")
+    ax.set_xlabel("trial k")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_ylabel("settling time [s]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_figures(
+    out: Path, results: Mapping[str, ILCResult], *, mae_threshold: float | None = None,
+    torque_limits: Sequence[float] | None = None,
+) -> list[Path]:
+    """The standard figure set for a run (one entry in ``results`` per case)."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for label, result in results.items():
+        slug = label.lower().replace(" ", "")
+        k_last = len(result)
+        picks = sorted({1, 3, 5, 7, k_last} & set(range(1, k_last + 1)))
+        paths.append(plot_tracking(result, picks, out / f"{slug}_tracking.png", f"{label}: tracking at trials {picks}"))
+        paths.append(
+            plot_tracking(result, [k_last], out / f"{slug}_tracking_trial{k_last}.png", f"{label}: trial {k_last}")
+        )
+        paths.append(
+            plot_control(result, k_last, out / f"{slug}_control_trial{k_last}.png",
+                         f"{label}: control input at trial {k_last}", torque_limits)
+        )
+        paths.append(plot_settling(result, out / f"{slug}_settling.png", f"{label}: settling time vs bound"))
+    paths.append(plot_mae(results, out / "mae_vs_trial.png", mae_threshold))
+    return paths
+
+

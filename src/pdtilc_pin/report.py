@@ -1,0 +1,126 @@
+"""Tables of per-trial metrics (console and Markdown) and the REPORT.md writer."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .results import ILCResult
+
+__all__ = ["Claim", "console_table", "markdown_table", "write_report"]
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim of the paper beside what a run measured.
+
+    Attributes:
+        claim: the paper's words (short).
+        criterion: how it was checked here.
+        measured: what this run measured.
+        met: True, False, or None when the run cannot decide it.
+    """
+
+    claim: str
+    criterion: str
+    measured: str
+    met: bool | None
+
+    @property
+    def verdict(self) -> str:
+        """'met', 'NOT met' or 'not checked'."""
+        return {True: "met", False: "NOT met", None: "not checked"}[self.met]
+
+
+def _fmt(x: float) -> str:
+    if not math.isfinite(x):
+        return "never" if x > 0 else str(x)
+    return f"{x:.2e}" if (abs(x) < 1e-2 or abs(x) >= 1e4) and x != 0 else f"{x:.3g}"
+
+
+def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
+    n = result.mae_after_ts.shape[1]
+    head = ["trial"]
+    head += [f"mean|e| j{j + 1} [rad]" for j in range(n)]
+    head += ["max|e| after Ts [rad]", "settling [s] (bound)", "peak |u| after transient [N·m]", "max ρ"]
+    rows = []
+    for k, m in enumerate(result.metrics, start=1):
+        settle = ", ".join(f"{_fmt(s)} ({b:.2f})" for s, b in zip(m.settling_time, m.settling_bound))
+        rows.append(
+            [str(k)]
+            + [_fmt(x) for x in m.mae_after_ts]
+            + [_fmt(max(m.max_error_after_ts)), settle, ", ".join(f"{x:.1f}" for x in m.peak_torque_after_transient),
+               f"{m.rho_max:.4f}"]
+        )
+    return head, rows
+
+
+def markdown_table(result: ILCResult) -> str:
+    """Per-trial metrics as a Markdown table."""
+    head, rows = _rows(result)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def console_table(result: ILCResult) -> str:
+    """Per-trial metrics as an aligned plain-text table."""
+    head, rows = _rows(result)
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+    fmt = "  ".join(f"{{:>{w}}}" for w in widths)
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
+
+
+def _setup_lines(result: ILCResult) -> list[str]:
+    meta = result.meta
+    s = meta["surface"]
+    law = meta.get("law") or {}
+    lines = [
+        f"- robot: `{meta['robot']}` ({len(meta['joint_names'])} joints: {', '.join(meta['joint_names'])})",
+        f"- surface: Ts = {s['Ts']} s, λ = {s['lam']:.6g}, a = {s['a']}, b = {s['b']}, α = {s['alpha']}, "
+        f"tΔ = {s['t_delta'] if s['t_delta'] is not None else 'never (exponential kept)'}, ε = {s['eps']:g}",
+        f"- trials: {len(result)}, duration T = {meta['duration']} s, fixed-step RK4 at dt = {meta['dt']} s",
+        f"- initial states: {'seed ' + str(meta['seed']) if meta.get('seed') is not None else 'explicit'}",
+        f"- disturbance: {meta.get('disturbance') or 'none'}",
+    ]
+    if "H1" in law:
+        lines.append(f"- gains: H1 = {law['H1']}, H2 = {law['H2']}")
+    return lines
+
+
+def write_report(
+    path: Path,
+    title: str,
+    results: Mapping[str, ILCResult],
+    *,
+    claims: Sequence[Claim] = (),
+    sections: Sequence[tuple[str, str]] = (),
+    figures: Sequence[Path] = (),
+) -> Path:
+    """Write REPORT.md: setup, per-trial tables, claims, extra sections, figures."""
+    lines = [f"# {title}", ""]
+    for label, result in results.items():
+        lines += [f"## {label}", "", *_setup_lines(result), "", markdown_table(result), ""]
+        last = result.mae_after_ts[-1]
+        lines += [
+            f"Trial {len(result)}: mean |e| after Ts = " + ", ".join(_fmt(x) for x in last) + " rad; "
+            f"max ρ over all trials = {np.max(result.rho_max):.4f} (Theorem 3 needs < 1).",
+            "",
+        ]
+    if claims:
+        lines += ["## The paper's claims against this run", "", "| claim | criterion | measured | verdict |",
+                  "|---|---|---|---|"]
+        lines += [f"| {c.claim} | {c.criterion} | {c.measured} | **{c.verdict}** |" for c in claims]
+        lines.append("")
+    for heading, body in sections:
+        lines += [f"## {heading}", "", body.rstrip(), ""]
+    if figures:
+        lines += ["## Figures", ""]
+        lines += [f"![{f.stem}]({f.name})" for f in figures]
+        lines.append("")
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
