@@ -5,6 +5,7 @@ metrics → reports, plots, Meshcat.
 """
 
 from .arms import TwoLinkArm
+from .disturbance import PaperDisturbance, paper_disturbance
 from .exceptions import (
     ConfigError,
     ConvergenceConditionWarning,
@@ -22,7 +23,14 @@ from .exceptions import (
     UnsupportedJointError,
     URDFParseError,
 )
+from .laws import LearningLaw, PDTypeILC
+from .learning import paper_initial_states, run_ilc
+from .metrics import TrialMetrics
+from .reference import Reference, SinusoidReference
+from .results import ILCResult
 from .robot import Robot, available_robots, load_robot
+from .simulate import Trial
+from .surface import PredefinedTimeSurface
 
 __version__ = "0.1.0"
 
@@ -30,15 +38,24 @@ __all__ = [
     "ConfigError",
     "ConvergenceConditionWarning",
     "DivergenceError",
+    "ILCResult",
+    "LearningLaw",
     "NoActuatedJointError",
+    "PDTypeILC",
+    "PaperDisturbance",
     "ParameterError",
     "PdtilcError",
     "PdtilcWarning",
+    "PredefinedTimeSurface",
+    "Reference",
     "ResultFormatError",
     "Robot",
     "RobotFileNotFoundError",
     "RobotLoadError",
     "ShapeError",
+    "SinusoidReference",
+    "Trial",
+    "TrialMetrics",
     "TwoLinkArm",
     "URDFParseError",
     "UnknownJointError",
@@ -46,4 +63,7 @@ __all__ = [
     "UnsupportedJointError",
     "available_robots",
     "load_robot",
+    "paper_disturbance",
+    "paper_initial_states",
+    "run_ilc",
 ]

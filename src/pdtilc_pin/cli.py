@@ -41,10 +41,18 @@ def _paper(args: argparse.Namespace) -> int:
     runs: dict[str, ILCResult] = {}
     for case in cases:
         label = f"Case {case}"
-        print(f"== {label}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
-              f"{args.duration:g} s, λ = {_lam_label(args.lam)}", file=sys.stderr)
+        print(
+            f"== {label}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
+            f"{args.duration:g} s, λ = {_lam_label(args.lam)}",
+            file=sys.stderr,
+        )
         result = run_paper_case(
-            case, trials=args.trials, duration=args.duration, lam=args.lam, seed=args.seed, setup=setup,
+            case,
+            trials=args.trials,
+            duration=args.duration,
+            lam=args.lam,
+            seed=args.seed,
+            setup=setup,
             progress=ProgressPrinter(f"{label} "),
         )
         result.save(out / f"case{case}")
@@ -64,8 +72,12 @@ def _paper(args: argparse.Namespace) -> int:
         print(f"wrote {figures_html}", file=sys.stderr)
     claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"))
     report = write_report(
-        out / "REPORT.md", "Predefined-time PD-type ILC: the paper's experiment reproduced", runs,
-        claims=claims, sections=sections, figures=figures,
+        out / "REPORT.md",
+        "Predefined-time PD-type ILC: the paper's experiment reproduced",
+        runs,
+        claims=claims,
+        sections=sections,
+        figures=figures,
     )
     for c in claims:
         print(f"[{c.verdict:>11}] {c.claim}: {c.measured}")
@@ -76,10 +88,15 @@ def _paper(args: argparse.Namespace) -> int:
 def _sensitivity(
     args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup
 ) -> str:
-    lines = ["Same seed and initial states as the main run; mean |e| over [Ts, T] at the last trial [rad].", "",
-             "| variant | " + " | ".join(f"Case {c} j1 | Case {c} j2" for c in cases) + " |",
-             "|---|" + "---|---|" * len(cases)]
-    variants = [(f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS]
+    lines = [
+        "Same seed and initial states as the main run; mean |e| over [Ts, T] at the last trial [rad].",
+        "",
+        "| variant | " + " | ".join(f"Case {c} j1 | Case {c} j2" for c in cases) + " |",
+        "|---|" + "---|---|" * len(cases),
+    ]
+    variants = [
+        (f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS
+    ]
     variants.append((f"λ = {_lam_label(args.lam)}, T = 30 s (Table 2)", args.lam, 30.0))
     for label, lam, duration in variants:
         cells = []
@@ -88,7 +105,12 @@ def _sensitivity(
                 result = runs[f"Case {case}"]
             else:
                 result = run_paper_case(
-                    case, trials=args.trials, duration=duration, lam=lam, seed=args.seed, setup=setup,
+                    case,
+                    trials=args.trials,
+                    duration=duration,
+                    lam=lam,
+                    seed=args.seed,
+                    setup=setup,
                     progress=ProgressPrinter(f"sensitivity {label}, Case {case} "),
                 )
             cells += [f"{x:.2e}" for x in result.mae_after_ts[-1]]
@@ -100,7 +122,9 @@ def _gravity_note(setup: PaperSetup) -> str:
     t = np.linspace(0.0, 2 * np.pi / 3, 2001)
     qd, _, ad = setup.reference.sample(t)
     g1 = np.array([setup.robot.gravity_torque(q)[0] for q in qd])
-    tau = np.array([setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, *setup.reference.sample(t)[1:])])
+    tau = np.array(
+        [setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, *setup.reference.sample(t)[1:])]
+    )
     return (
         f"Along the reference, gravity alone on joint 1 ranges over |g1| ∈ [{np.abs(g1).min():.1f}, "
         f"{np.abs(g1).max():.1f}] N·m and the exact inverse-dynamics torque peaks at "
@@ -111,18 +135,20 @@ def _gravity_note(setup: PaperSetup) -> str:
 
 
 def _ambiguities(args: argparse.Namespace) -> str:
-    return "\n".join([
-        f"- Trial length: the text says 20 s, Table 2 says 30 s; this run used {args.duration:g} s "
-        "(30 s is in the sensitivity table).",
-        f"- 'p = 7' is not a valid λ ∈ (0, 1); this run used λ = {_lam_label(args.lam)} "
-        "(1/7 and 0.7 are in the sensitivity table).",
-        f"- Integrator: not given in the paper; fixed-step RK4 at dt = {args.dt:g} s.",
-        "- The surface keeps the exponential term for the whole trial (tΔ = never): the paper's switch at tΔ "
-        "makes S jump, which the H2·Ṡ term turns into an impulse.",
-        "- The printed D and C matrices have typos; the arm is the textbook (Spong) model with a symmetric "
-        "inertia matrix (DESIGN.md §1).",
-        "- The algebraic loop of the closed-loop law is solved exactly with measured q̈: (M − H2)·q̈ = u0 + d − h.",
-    ])
+    return "\n".join(
+        [
+            f"- Trial length: the text says 20 s, Table 2 says 30 s; this run used {args.duration:g} s "
+            "(30 s is in the sensitivity table).",
+            f"- 'p = 7' is not a valid λ ∈ (0, 1); this run used λ = {_lam_label(args.lam)} "
+            "(1/7 and 0.7 are in the sensitivity table).",
+            f"- Integrator: not given in the paper; fixed-step RK4 at dt = {args.dt:g} s.",
+            "- The surface keeps the exponential term for the whole trial (tΔ = never): the paper's switch at tΔ "
+            "makes S jump, which the H2·Ṡ term turns into an impulse.",
+            "- The printed D and C matrices have typos; the arm is the textbook (Spong) model with a symmetric "
+            "inertia matrix (DESIGN.md §1).",
+            "- The algebraic loop of the closed-loop law is solved exactly with measured q̈: (M − H2)·q̈ = u0 + d − h.",
+        ]
+    )
 
 
 def _robots(args: argparse.Namespace) -> int:

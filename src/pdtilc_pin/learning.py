@@ -108,15 +108,29 @@ def run_ilc(
     if progress is True:
         progress = ProgressPrinter()
     result = ILCResult.empty(
-        robot=robot, reference=reference, surface=surface, law=law, dt=grid.dt, duration=grid.duration,
-        disturbance=disturbance, seed=seed if initial_states is None else None,
+        robot=robot,
+        reference=reference,
+        surface=surface,
+        law=law,
+        dt=grid.dt,
+        duration=grid.duration,
+        disturbance=disturbance,
+        seed=seed if initial_states is None else None,
     )
     memory = None
     for k in range(1, int(trials) + 1):
         try:
             trial = simulate_trial(
-                robot, reference, surface, law, x0s[k - 1], memory, grid,
-                disturbance=disturbance, divergence_bound=divergence_bound, trial_index=k,
+                robot,
+                reference,
+                surface,
+                law,
+                x0s[k - 1],
+                memory,
+                grid,
+                disturbance=disturbance,
+                divergence_bound=divergence_bound,
+                trial_index=k,
             )
         except DivergenceError as err:
             err.partial = result
@@ -127,7 +141,8 @@ def run_ilc(
             warnings.warn(
                 ConvergenceConditionWarning(
                     f"trial {k}: ρ((I − M⁻¹·H2)⁻¹) = {trial.rho[where]:.4g} ≥ 1 at t = {trial.t[where]:.4g} s "
-                    f"(max {metrics.rho_max:.4g}); Theorem 3's convergence condition fails: raise H2"
+                    f"(max {metrics.rho_max:.4g} along the trial); Theorem 3's convergence condition fails: "
+                    "raise H2 (ρ < 1 needs every eigenvalue of M⁻¹·H2 above 2)"
                 ),
                 stacklevel=2,
             )

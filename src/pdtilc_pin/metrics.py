@@ -33,7 +33,7 @@ class TrialMetrics:
             (inf if never).
         settling_bound: (2·Ts/π)·arctan(√(b/a)·|e0|^λ) for this trial's e(0) [s].
         peak_torque: max |u| over the trial [N·m].
-        peak_torque_after_transient: max |u| over [transient_s, T] [N·m].
+        peak_torque_after_transient: max |u| over [transient_s, T] [N·m] (NaN if T < transient_s).
         rho_max: max over the trial of ρ((I − M⁻¹·H2)⁻¹) (a scalar).
         settle_tol, transient_s: the thresholds used [rad], [s].
     """
@@ -106,7 +106,9 @@ def trial_metrics(
         settling_time=settling_times(trial.t, trial.e, settle_tol).tolist(),
         settling_bound=surface.settling_time(trial.e[0]).tolist(),
         peak_torque=np.abs(trial.u).max(axis=0).tolist(),
-        peak_torque_after_transient=np.abs(trial.u[late]).max(axis=0).tolist(),
+        peak_torque_after_transient=(
+            np.abs(trial.u[late]).max(axis=0) if late.any() else np.full(trial.u.shape[1], np.nan)
+        ).tolist(),
         rho_max=float(np.max(trial.rho)),
         settle_tol=float(settle_tol),
         transient_s=float(transient_s),

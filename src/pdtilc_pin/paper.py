@@ -81,9 +81,17 @@ def run_paper_case(
     if setup.lam != lam:
         setup = PaperSetup(lam=lam, Ts=setup.Ts, dt=setup.dt, robot=setup.robot)
     return run_ilc(
-        setup.robot, setup.reference, setup.surface, setup.law,
-        trials=trials, duration=duration, dt=setup.dt, seed=seed, initial_states=initial_states,
-        disturbance=paper_disturbance if case == 2 else None, progress=progress,
+        setup.robot,
+        setup.reference,
+        setup.surface,
+        setup.law,
+        trials=trials,
+        duration=duration,
+        dt=setup.dt,
+        seed=seed,
+        initial_states=initial_states,
+        disturbance=paper_disturbance if case == 2 else None,
+        progress=progress,
     )
 
 
@@ -104,49 +112,61 @@ def evaluate_claims(case1: ILCResult | None, case2: ILCResult | None) -> list[Cl
             continue
         mae = result.mae_after_ts
         worst = float(mae[1:].max())
-        claims.append(Claim(
-            f"{label}: mean absolute error after Ts below {PAPER_MAE_CLAIM} from trial 2",
-            "max over trials ≥ 2 and joints of mean |e| over [Ts, T]",
-            f"{worst:.2e} rad (trial 1: {', '.join(f'{x:.2e}' for x in mae[0])})",
-            worst < PAPER_MAE_CLAIM,
-        ))
+        claims.append(
+            Claim(
+                f"{label}: mean absolute error after Ts below {PAPER_MAE_CLAIM} from trial 2",
+                "max over trials ≥ 2 and joints of mean |e| over [Ts, T]",
+                f"{worst:.2e} rad (trial 1: {', '.join(f'{x:.2e}' for x in mae[0])})",
+                worst < PAPER_MAE_CLAIM,
+            )
+        )
         first = _first_trial_below(mae, PAPER_MAE_CLAIM)
-        claims.append(Claim(
-            f"{label}: converged after two trials",
-            f"first trial from which every trial stays below {PAPER_MAE_CLAIM} rad on all joints",
-            f"trial {first}" if first else "never",
-            first is not None and first <= 2,
-        ))
+        claims.append(
+            Claim(
+                f"{label}: converged after two trials",
+                f"first trial from which every trial stays below {PAPER_MAE_CLAIM} rad on all joints",
+                f"trial {first}" if first else "never",
+                first is not None and first <= 2,
+            )
+        )
         peak = result.peak_torque_after_transient[-1]
         window = result.metrics[-1].transient_s
-        claims.append(Claim(
-            f"{label}: torque below {PAPER_TORQUE_CLAIM[0]:g} N·m (u1) and {PAPER_TORQUE_CLAIM[1]:g} N·m (u2) "
-            "after the first seconds",
-            f"max |u| over [{window:g} s, T] at the last trial",
-            f"{peak[0]:.1f} N·m, {peak[1]:.1f} N·m",
-            bool(peak[0] < PAPER_TORQUE_CLAIM[0] and peak[1] < PAPER_TORQUE_CLAIM[1]),
-        ))
+        claims.append(
+            Claim(
+                f"{label}: torque below {PAPER_TORQUE_CLAIM[0]:g} N·m (u1) and {PAPER_TORQUE_CLAIM[1]:g} N·m (u2) "
+                "after the first seconds",
+                f"max |u| over [{window:g} s, T] at the last trial",
+                f"{peak[0]:.1f} N·m, {peak[1]:.1f} N·m",
+                bool(peak[0] < PAPER_TORQUE_CLAIM[0] and peak[1] < PAPER_TORQUE_CLAIM[1]),
+            )
+        )
         settle, bound = result.settling_time[1:], result.settling_bound[1:]
-        claims.append(Claim(
-            f"{label}: the error reaches zero before the predefined time Ts = {result.surface.Ts:g} s",
-            f"trials ≥ 2: measured settling time (|e| ≤ {result.metrics[0].settle_tol:g} rad for good) ≤ Ts",
-            f"latest {np.max(settle):.3f} s (bounds up to {np.max(bound):.3f} s)",
-            bool(np.all(settle <= result.surface.Ts)),
-        ))
-        claims.append(Claim(
-            f"{label}: Theorem 3's condition ρ((I − B·H2)⁻¹) < 1",
-            "max of ρ along every trial",
-            f"{float(np.max(result.rho_max)):.4f}",
-            bool(np.max(result.rho_max) < 1.0),
-        ))
+        claims.append(
+            Claim(
+                f"{label}: the error reaches zero before the predefined time Ts = {result.surface.Ts:g} s",
+                f"trials ≥ 2: measured settling time (|e| ≤ {result.metrics[0].settle_tol:g} rad for good) ≤ Ts",
+                f"latest {np.max(settle):.3f} s (bounds up to {np.max(bound):.3f} s)",
+                bool(np.all(settle <= result.surface.Ts)),
+            )
+        )
+        claims.append(
+            Claim(
+                f"{label}: Theorem 3's condition ρ((I − B·H2)⁻¹) < 1",
+                "max of ρ along every trial",
+                f"{float(np.max(result.rho_max)):.4f}",
+                bool(np.max(result.rho_max) < 1.0),
+            )
+        )
     if case1 is not None and case2 is not None and len(case1) >= 2 and len(case2) >= 2:
         m1, m2 = case1.mae_after_ts, case2.mae_after_ts
         ratio = float(np.max(m2[-1] / m1[-1]))
         f1, f2 = _first_trial_below(m1, PAPER_MAE_CLAIM), _first_trial_below(m2, PAPER_MAE_CLAIM)
-        claims.append(Claim(
-            "The disturbance changes neither accuracy nor convergence",
-            "last-trial mean |e| of Case 2 within 10× of Case 1, and the same convergence trial",
-            f"ratio Case 2 / Case 1 = {ratio:.3g}; convergence trial {f1} vs {f2}",
-            bool(ratio < 10.0 and f1 == f2),
-        ))
+        claims.append(
+            Claim(
+                "The disturbance changes neither accuracy nor convergence",
+                "last-trial mean |e| of Case 2 within 10× of Case 1, and the same convergence trial",
+                f"ratio Case 2 / Case 1 = {ratio:.3g}; convergence trial {f1} vs {f2}",
+                bool(ratio < 10.0 and f1 == f2),
+            )
+        )
     return claims

@@ -35,8 +35,11 @@ def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: s
     cols = min(n, 4)
     rows_per_trial = int(np.ceil(n / cols))
     fig, axes = plt.subplots(
-        len(trials) * rows_per_trial, cols, figsize=(4.2 * cols, 2.3 * len(trials) * rows_per_trial),
-        squeeze=False, sharex=True,
+        len(trials) * rows_per_trial,
+        cols,
+        figsize=(4.2 * cols, 2.3 * len(trials) * rows_per_trial),
+        squeeze=False,
+        sharex=True,
     )
     ts = result.surface.Ts
     for r, k in enumerate(trials):
@@ -74,8 +77,12 @@ def plot_mae(results: Mapping[str, ILCResult], path: Path, threshold: float | No
         k = np.arange(1, len(result) + 1)
         for j in range(mae.shape[1]):
             ax.semilogy(
-                k, mae[:, j], marker=markers[j % len(markers)], color=f"C{c}",
-                ls=["-", "--", ":", "-."][j % 4], label=f"{label}: {_joint_label(result, j)}",
+                k,
+                mae[:, j],
+                marker=markers[j % len(markers)],
+                color=f"C{c}",
+                ls=["-", "--", ":", "-."][j % 4],
+                label=f"{label}: {_joint_label(result, j)}",
             )
     if threshold is not None:
         ax.axhline(threshold, color="r", lw=0.8, ls=":", label=f"paper's claim ({threshold:g} rad)")
@@ -91,7 +98,9 @@ def plot_mae(results: Mapping[str, ILCResult], path: Path, threshold: float | No
     return path
 
 
-def plot_control(result: ILCResult, k: int, path: Path, title: str, limits: Sequence[float] | None = None) -> Path:
+def plot_control(
+    result: ILCResult, k: int, path: Path, title: str, limits: Sequence[float] | None = None
+) -> Path:
     """Applied torque at trial k (paper Fig. 9), with optional claimed bounds per joint."""
     trial = result.trials[k - 1]
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -136,7 +145,10 @@ def plot_settling(result: ILCResult, path: Path, title: str) -> Path:
 
 
 def write_figures(
-    out: Path, results: Mapping[str, ILCResult], *, mae_threshold: float | None = None,
+    out: Path,
+    results: Mapping[str, ILCResult],
+    *,
+    mae_threshold: float | None = None,
     torque_limits: Sequence[float] | None = None,
 ) -> list[Path]:
     """The standard figure set for a run (one entry in ``results`` per case)."""
@@ -146,16 +158,23 @@ def write_figures(
         slug = label.lower().replace(" ", "")
         k_last = len(result)
         picks = sorted({1, 3, 5, 7, k_last} & set(range(1, k_last + 1)))
-        paths.append(plot_tracking(result, picks, out / f"{slug}_tracking.png", f"{label}: tracking at trials {picks}"))
         paths.append(
-            plot_tracking(result, [k_last], out / f"{slug}_tracking_trial{k_last}.png", f"{label}: trial {k_last}")
+            plot_tracking(result, picks, out / f"{slug}_tracking.png", f"{label}: tracking at trials {picks}")
         )
         paths.append(
-            plot_control(result, k_last, out / f"{slug}_control_trial{k_last}.png",
-                         f"{label}: control input at trial {k_last}", torque_limits)
+            plot_tracking(
+                result, [k_last], out / f"{slug}_tracking_trial{k_last}.png", f"{label}: trial {k_last}"
+            )
+        )
+        paths.append(
+            plot_control(
+                result,
+                k_last,
+                out / f"{slug}_control_trial{k_last}.png",
+                f"{label}: control input at trial {k_last}",
+                torque_limits,
+            )
         )
         paths.append(plot_settling(result, out / f"{slug}_settling.png", f"{label}: settling time vs bound"))
     paths.append(plot_mae(results, out / "mae_vs_trial.png", mae_threshold))
     return paths
-
-

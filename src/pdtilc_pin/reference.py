@@ -105,7 +105,9 @@ class SinusoidReference:
         return {k: getattr(self, k).tolist() for k in ("amplitude", "omega", "phase", "offset")}
 
 
-def sample_reference(reference: object, times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_reference(
+    reference: object, times: np.ndarray, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate any reference on ``times`` and check it gives n joints."""
     times = np.asarray(times, dtype=float)
     if hasattr(reference, "sample"):
@@ -127,5 +129,7 @@ def sample_reference(reference: object, times: np.ndarray, n: int) -> tuple[np.n
                 f"the robot has {n} joints, so ({n},) is expected"
             )
         if not np.all(np.isfinite(arr)):
-            raise ParameterError(f"reference {name} is not finite at t = {times[~np.isfinite(arr).all(1)][0]} s")
+            raise ParameterError(
+                f"reference {name} is not finite at t = {times[~np.isfinite(arr).all(1)][0]} s"
+            )
     return qd, vd, ad

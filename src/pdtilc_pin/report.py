@@ -53,8 +53,12 @@ def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
         rows.append(
             [str(k)]
             + [_fmt(x) for x in m.mae_after_ts]
-            + [_fmt(max(m.max_error_after_ts)), settle, ", ".join(f"{x:.1f}" for x in m.peak_torque_after_transient),
-               f"{m.rho_max:.4f}"]
+            + [
+                _fmt(max(m.max_error_after_ts)),
+                settle,
+                ", ".join(f"{x:.1f}" for x in m.peak_torque_after_transient),
+                f"{m.rho_max:.4f}",
+            ]
         )
     return head, rows
 
@@ -72,7 +76,9 @@ def console_table(result: ILCResult) -> str:
     head, rows = _rows(result)
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     fmt = "  ".join(f"{{:>{w}}}" for w in widths)
-    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
+    return "\n".join(
+        [fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
+    )
 
 
 def _setup_lines(result: ILCResult) -> list[str]:
@@ -112,8 +118,12 @@ def write_report(
             "",
         ]
     if claims:
-        lines += ["## The paper's claims against this run", "", "| claim | criterion | measured | verdict |",
-                  "|---|---|---|---|"]
+        lines += [
+            "## The paper's claims against this run",
+            "",
+            "| claim | criterion | measured | verdict |",
+            "|---|---|---|---|",
+        ]
         lines += [f"| {c.claim} | {c.criterion} | {c.measured} | **{c.verdict}** |" for c in claims]
         lines.append("")
     for heading, body in sections:

@@ -53,8 +53,16 @@ class ILCResult:
 
     @classmethod
     def empty(
-        cls, *, robot: Any, reference: object, surface: PredefinedTimeSurface, law: object, dt: float,
-        duration: float, disturbance: object, seed: int | None,
+        cls,
+        *,
+        robot: Any,
+        reference: object,
+        surface: PredefinedTimeSurface,
+        law: object,
+        dt: float,
+        duration: float,
+        disturbance: object,
+        seed: int | None,
     ) -> ILCResult:
         """A result with no trial yet and the run's metadata."""
         meta = {
@@ -64,8 +72,13 @@ class ILCResult:
             "urdf_path": str(robot.urdf_path) if robot.urdf_path else None,
             "reference": _describe(reference),
             "surface": {
-                "Ts": surface.Ts, "lam": surface.lam, "a": surface.a, "b": surface.b,
-                "alpha": surface.alpha, "t_delta": surface.t_delta, "eps": surface.eps,
+                "Ts": surface.Ts,
+                "lam": surface.lam,
+                "a": surface.a,
+                "b": surface.b,
+                "alpha": surface.alpha,
+                "t_delta": surface.t_delta,
+                "eps": surface.eps,
             },
             "law": _describe(law),
             "dt": dt,

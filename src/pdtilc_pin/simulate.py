@@ -161,7 +161,9 @@ def simulate_trial(
         m = pin.crba(model, data, q)
         m = np.triu(m) + np.triu(m, 1).T
         h = pin.nonLinearEffects(model, data, q, v)
-        dist = check_state_disturbance(disturbance(half[j], q, v), n, disturbance) if state_dist else d_half[j]
+        dist = (
+            check_state_disturbance(disturbance(half[j], q, v), n, disturbance) if state_dist else d_half[j]
+        )
         qdd = np.linalg.solve(m - K, u0 + dist - h)
         return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd
 
@@ -175,10 +177,19 @@ def simulate_trial(
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"trial {trial_index}: M(q) − H2 is singular at t = {half[j]:.6g} s ({err})",
-                trial=trial_index, time=float(half[j]),
+                trial=trial_index,
+                time=float(half[j]),
             ) from err
-        for name, value in (("q", q), ("v", v), ("qdd", a1), ("u", u), ("e", e), ("edot", ed), ("s", s),
-                            ("sdot", sd)):
+        for name, value in (
+            ("q", q),
+            ("v", v),
+            ("qdd", a1),
+            ("u", u),
+            ("e", e),
+            ("edot", ed),
+            ("s", s),
+            ("sdot", sd),
+        ):
             out[name][i] = value
         if i == steps:
             break
@@ -190,14 +201,16 @@ def simulate_trial(
         a4 = stage(q + dt * v3, v4, j + 2)[0]
         q = q + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
         v = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or max(
-            np.abs(q).max(), np.abs(v).max()
-        ) > divergence_bound:
+        if (
+            not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
+            or max(np.abs(q).max(), np.abs(v).max()) > divergence_bound
+        ):
             t_fail = (i + 1) * dt
             raise DivergenceError(
                 f"trial {trial_index} diverged at t = {t_fail:.6g} s: max |q| = {np.abs(q).max():.3g} rad, "
                 f"max |q̇| = {np.abs(v).max():.3g} rad/s (bound {divergence_bound:g}; non-finite counts too)",
-                trial=trial_index, time=float(t_fail),
+                trial=trial_index,
+                time=float(t_fail),
             )
     rho = _rho_along(robot, law, out["q"])
     return Trial(t=grid.times, rho=rho, x0=x0.copy(), s0=s0, **out)
