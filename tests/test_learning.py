@@ -36,10 +36,7 @@ def _hand_derived(surface, H1, H2, ref, x0, grid, memory, disturbance=lambda t: 
         s = s - w
         uk = np.interp(t, t_grid, memory)
         qdd = (
-            uk
-            + disturbance(t)
-            + H1 * s
-            + H2 * (-ref.acceleration(t)[0] + surface.dphi(e) * ed + surface.alpha * w)
+            uk + disturbance(t) + H1 * s + H2 * (-ref.acceleration(t)[0] + surface.dphi(e) * ed + surface.alpha * w)
         ) / (INERTIA - H2)
         return [y[1], qdd]
 
@@ -184,9 +181,7 @@ def test_sinusoid_reference_derivatives():
     ref = p.SinusoidReference(amplitude=[0.3, 1.0], omega=[2.0, 0.5], phase=[0.1, 1.0], offset=[0.2, -1.0])
     h = 1e-6
     for t in np.linspace(0, 5, 11):
-        np.testing.assert_allclose(
-            ref.velocity(t), (ref.position(t + h) - ref.position(t - h)) / (2 * h), rtol=1e-7
-        )
+        np.testing.assert_allclose(ref.velocity(t), (ref.position(t + h) - ref.position(t - h)) / (2 * h), rtol=1e-7)
         np.testing.assert_allclose(
             ref.acceleration(t), (ref.velocity(t + h) - ref.velocity(t - h)) / (2 * h), rtol=1e-6, atol=1e-8
         )
@@ -287,9 +282,7 @@ def test_bad_run_arguments(kwargs, exc, match):
     base = {"trials": 2, "duration": 10.0, "seed": 0}
     base.update(kwargs)
     with pytest.raises(exc, match=match):
-        p.run_ilc(
-            robot, p.SinusoidReference.paper(), p.PredefinedTimeSurface.paper(), p.PDTypeILC.paper(), **base
-        )
+        p.run_ilc(robot, p.SinusoidReference.paper(), p.PredefinedTimeSurface.paper(), p.PDTypeILC.paper(), **base)
 
 
 @pytest.mark.parametrize(

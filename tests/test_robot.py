@@ -34,10 +34,7 @@ def _urdf_moving_mass(robot: p.Robot) -> float:
     from lxml import etree
 
     root = etree.fromstring(robot.urdf_xml.encode())
-    parent = {
-        j.find("child").get("link"): (j.find("parent").get("link"), j.get("type"))
-        for j in root.findall("joint")
-    }
+    parent = {j.find("child").get("link"): (j.find("parent").get("link"), j.get("type")) for j in root.findall("joint")}
 
     def moves(link: str) -> bool:
         while link in parent:

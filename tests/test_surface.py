@@ -49,10 +49,9 @@ def test_sdot_is_time_derivative_of_s(surface):
     ed = lambda tt: np.array([1.2 * np.cos(4 * tt)])  # noqa: E731
     edd = lambda tt: np.array([-4.8 * np.sin(4 * tt)])  # noqa: E731
     for tt in t:
-        fd = (
-            surface.value(tt + h, e(tt + h), ed(tt + h), s0)
-            - surface.value(tt - h, e(tt - h), ed(tt - h), s0)
-        ) / (2 * h)
+        fd = (surface.value(tt + h, e(tt + h), ed(tt + h), s0) - surface.value(tt - h, e(tt - h), ed(tt - h), s0)) / (
+            2 * h
+        )
         np.testing.assert_allclose(surface.derivative(tt, e(tt), ed(tt), edd(tt), s0), fd, rtol=1e-6)
 
 
@@ -68,8 +67,7 @@ def test_regularised_dphi_is_finite_at_zero(surface):
     )
     bigger = 10 * surface.eps
     exact = surface.c * (
-        surface.a * (1 - surface.lam) * bigger ** (-surface.lam)
-        + surface.b * (1 + surface.lam) * bigger**surface.lam
+        surface.a * (1 - surface.lam) * bigger ** (-surface.lam) + surface.b * (1 + surface.lam) * bigger**surface.lam
     )
     assert surface.dphi(np.array([bigger]))[0] == pytest.approx(exact, rel=1e-12)
 

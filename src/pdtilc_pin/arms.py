@@ -74,9 +74,7 @@ class TwoLinkArm:
             if getattr(self, name) <= 0.0:
                 raise ParameterError(f"TwoLinkArm.{name} must be > 0, got {getattr(self, name)!r}")
         if self.g < 0.0 or self.payload < 0.0:
-            raise ParameterError(
-                f"TwoLinkArm.g and .payload must be >= 0, got g={self.g!r}, payload={self.payload!r}"
-            )
+            raise ParameterError(f"TwoLinkArm.g and .payload must be >= 0, got g={self.g!r}, payload={self.payload!r}")
         if not 0.0 <= self.lc1 <= self.l1:
             raise ParameterError(f"TwoLinkArm.lc1 must lie in [0, l1={self.l1}], got {self.lc1!r}")
         if not 0.0 <= self.lc2 <= self.l2:
@@ -144,16 +142,12 @@ class TwoLinkArm:
         """h(q, q̇) = C(q, q̇)·q̇ + g(q) [N·m]."""
         return self.coriolis_matrix(q, v) @ as_vector(v, 2, "v") + self.gravity_torque(q)
 
-    def forward_dynamics(
-        self, q: np.typing.ArrayLike, v: np.typing.ArrayLike, tau: np.typing.ArrayLike
-    ) -> np.ndarray:
+    def forward_dynamics(self, q: np.typing.ArrayLike, v: np.typing.ArrayLike, tau: np.typing.ArrayLike) -> np.ndarray:
         """q̈ = D(q)⁻¹·(τ − h(q, q̇)) [rad/s²]."""
         tau = as_vector(tau, 2, "tau")
         return np.linalg.solve(self.mass_matrix(q), tau - self.nonlinear_effects(q, v))
 
-    def inverse_dynamics(
-        self, q: np.typing.ArrayLike, v: np.typing.ArrayLike, a: np.typing.ArrayLike
-    ) -> np.ndarray:
+    def inverse_dynamics(self, q: np.typing.ArrayLike, v: np.typing.ArrayLike, a: np.typing.ArrayLike) -> np.ndarray:
         """τ = D(q)·q̈ + h(q, q̇) [N·m]."""
         return self.mass_matrix(q) @ as_vector(a, 2, "a") + self.nonlinear_effects(q, v)
 
@@ -246,9 +240,7 @@ class TwoLinkArm:
                     name="payload",
                     inertial=yourdfpy.Inertial(origin=_origin(), mass=self.payload, inertia=np.zeros((3, 3))),
                     visuals=[
-                        yourdfpy.Visual(
-                            geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=0.06)), material=grey
-                        )
+                        yourdfpy.Visual(geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=0.06)), material=grey)
                     ],
                 )
             )
@@ -261,9 +253,7 @@ class TwoLinkArm:
                     origin=_origin(xyz=(self.l2, 0.0, 0.0)),
                 )
             )
-        robot = yourdfpy.Robot(
-            name="two_link_arm", links=links, joints=joints, materials=[blue, orange, grey]
-        )
+        robot = yourdfpy.Robot(name="two_link_arm", links=links, joints=joints, materials=[blue, orange, grey])
         return yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
 
     def urdf_string(self) -> str:

@@ -85,18 +85,14 @@ def _paper(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sensitivity(
-    args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup
-) -> str:
+def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup) -> str:
     lines = [
         "Same seed and initial states as the main run; mean |e| over [Ts, T] at the last trial [rad].",
         "",
         "| variant | " + " | ".join(f"Case {c} j1 | Case {c} j2" for c in cases) + " |",
         "|---|" + "---|---|" * len(cases),
     ]
-    variants = [
-        (f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS
-    ]
+    variants = [(f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS]
     variants.append((f"λ = {_lam_label(args.lam)}, T = 30 s (Table 2)", args.lam, 30.0))
     for label, lam, duration in variants:
         cells = []
@@ -122,9 +118,7 @@ def _gravity_note(setup: PaperSetup) -> str:
     t = np.linspace(0.0, 2 * np.pi / 3, 2001)
     qd, _, ad = setup.reference.sample(t)
     g1 = np.array([setup.robot.gravity_torque(q)[0] for q in qd])
-    tau = np.array(
-        [setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, *setup.reference.sample(t)[1:])]
-    )
+    tau = np.array([setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, *setup.reference.sample(t)[1:])])
     return (
         f"Along the reference, gravity alone on joint 1 ranges over |g1| ∈ [{np.abs(g1).min():.1f}, "
         f"{np.abs(g1).max():.1f}] N·m and the exact inverse-dynamics torque peaks at "

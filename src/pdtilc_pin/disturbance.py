@@ -25,7 +25,7 @@ class PaperDisturbance:
         return np.array([3.0 * np.sin(t), 1.0 - np.exp(-t)])
 
     def sample(self, times: np.ndarray) -> np.ndarray:
-        """d on a grid, ``len(times) × 2``."""
+        """D on a grid, ``len(times) × 2``."""
         times = np.asarray(times, dtype=float)
         return np.column_stack([3.0 * np.sin(times), 1.0 - np.exp(-times)])
 

@@ -22,9 +22,7 @@ def _gain_matrix(value: object, name: str) -> np.ndarray:
     if arr.ndim == 1:
         arr = np.diag(arr)
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
-        raise ShapeError(
-            f"gain {name} must be a vector (diagonal) or a square n×n matrix, got shape {np.shape(value)}"
-        )
+        raise ShapeError(f"gain {name} must be a vector (diagonal) or a square n×n matrix, got shape {np.shape(value)}")
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"gain {name} must be finite, got {arr.tolist()}")
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
@@ -32,8 +30,7 @@ def _gain_matrix(value: object, name: str) -> np.ndarray:
     eig = np.linalg.eigvalsh(arr)
     if eig.min() <= 0.0:
         raise ParameterError(
-            f"gain {name} must be positive definite; its smallest eigenvalue is {eig.min():.6g} "
-            f"(gain {arr.tolist()})"
+            f"gain {name} must be positive definite; its smallest eigenvalue is {eig.min():.6g} (gain {arr.tolist()})"
         )
     return arr
 
@@ -67,6 +64,7 @@ class PDTypeILC(LearningLaw):
         H1: proportional gain [N·m·s/rad], a vector (diagonal) or a symmetric positive
             definite n×n matrix.
         H2: derivative gain [N·m·s²/rad], same form.
+
     """
 
     def __init__(self, H1: object, H2: object) -> None:

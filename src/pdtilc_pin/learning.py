@@ -85,6 +85,7 @@ def run_ilc(
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
         DivergenceError: a trial diverged; ``err.partial`` holds the finished trials.
+
     """
     n = robot.nv
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:

@@ -36,6 +36,7 @@ class TrialMetrics:
         peak_torque_after_transient: max |u| over [transient_s, T] [N·m] (NaN if T < transient_s).
         rho_max: max over the trial of ρ((I − M⁻¹·H2)⁻¹) (a scalar).
         settle_tol, transient_s: the thresholds used [rad], [s].
+
     """
 
     mae_after_ts: list[float]

@@ -98,9 +98,7 @@ def plot_mae(results: Mapping[str, ILCResult], path: Path, threshold: float | No
     return path
 
 
-def plot_control(
-    result: ILCResult, k: int, path: Path, title: str, limits: Sequence[float] | None = None
-) -> Path:
+def plot_control(result: ILCResult, k: int, path: Path, title: str, limits: Sequence[float] | None = None) -> Path:
     """Applied torque at trial k (paper Fig. 9), with optional claimed bounds per joint."""
     trial = result.trials[k - 1]
     fig, ax = plt.subplots(figsize=(7, 4.2))
@@ -158,13 +156,9 @@ def write_figures(
         slug = label.lower().replace(" ", "")
         k_last = len(result)
         picks = sorted({1, 3, 5, 7, k_last} & set(range(1, k_last + 1)))
+        paths.append(plot_tracking(result, picks, out / f"{slug}_tracking.png", f"{label}: tracking at trials {picks}"))
         paths.append(
-            plot_tracking(result, picks, out / f"{slug}_tracking.png", f"{label}: tracking at trials {picks}")
-        )
-        paths.append(
-            plot_tracking(
-                result, [k_last], out / f"{slug}_tracking_trial{k_last}.png", f"{label}: trial {k_last}"
-            )
+            plot_tracking(result, [k_last], out / f"{slug}_tracking_trial{k_last}.png", f"{label}: trial {k_last}")
         )
         paths.append(
             plot_control(

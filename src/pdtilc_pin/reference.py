@@ -51,6 +51,7 @@ class SinusoidReference:
     Attributes:
         amplitude: [rad]; omega: angular frequency [rad/s]; phase: [rad]; offset: [rad].
         Scalars broadcast to every joint; the joint count is the longest vector's.
+
     """
 
     amplitude: np.ndarray
@@ -63,9 +64,7 @@ class SinusoidReference:
         n = max(len(v) for v in parts.values())
         for key, value in parts.items():
             if len(value) not in (1, n):
-                raise ShapeError(
-                    f"SinusoidReference {key} has {len(value)} entries; expected 1 or {n} (one per joint)"
-                )
+                raise ShapeError(f"SinusoidReference {key} has {len(value)} entries; expected 1 or {n} (one per joint)")
             object.__setattr__(self, key, np.broadcast_to(value, (n,)).copy())
 
     @classmethod
@@ -105,9 +104,7 @@ class SinusoidReference:
         return {k: getattr(self, k).tolist() for k in ("amplitude", "omega", "phase", "offset")}
 
 
-def sample_reference(
-    reference: object, times: np.ndarray, n: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_reference(reference: object, times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate any reference on ``times`` and check it gives n joints."""
     times = np.asarray(times, dtype=float)
     if hasattr(reference, "sample"):
@@ -129,7 +126,5 @@ def sample_reference(
                 f"the robot has {n} joints, so ({n},) is expected"
             )
         if not np.all(np.isfinite(arr)):
-            raise ParameterError(
-                f"reference {name} is not finite at t = {times[~np.isfinite(arr).all(1)][0]} s"
-            )
+            raise ParameterError(f"reference {name} is not finite at t = {times[~np.isfinite(arr).all(1)][0]} s")
     return qd, vd, ad

@@ -23,6 +23,7 @@ class Claim:
         criterion: how it was checked here.
         measured: what this run measured.
         met: True, False, or None when the run cannot decide it.
+
     """
 
     claim: str
@@ -76,9 +77,7 @@ def console_table(result: ILCResult) -> str:
     head, rows = _rows(result)
     widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
     fmt = "  ".join(f"{{:>{w}}}" for w in widths)
-    return "\n".join(
-        [fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
-    )
+    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
 
 
 def _setup_lines(result: ILCResult) -> list[str]:

@@ -31,9 +31,7 @@ EXAMPLE_ROBOTS: dict[str, ExampleRobot] = {
     "ur3": ExampleRobot("ur_description/urdf/ur3_robot.urdf"),
     "ur5": ExampleRobot("ur_description/urdf/ur5_robot.urdf"),
     "ur10": ExampleRobot("ur_description/urdf/ur10_robot.urdf"),
-    "panda": ExampleRobot(
-        "panda_description/urdf/panda.urdf", ("panda_finger_joint1", "panda_finger_joint2")
-    ),
+    "panda": ExampleRobot("panda_description/urdf/panda.urdf", ("panda_finger_joint1", "panda_finger_joint2")),
     "kinova": ExampleRobot("kinova_description/robots/kinova.urdf"),
     "z1": ExampleRobot("z1_description/urdf/z1.urdf", ("jointGripper",)),
     "xarm7": ExampleRobot("xarm_description/urdf/xarm7.urdf"),

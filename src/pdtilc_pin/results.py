@@ -45,6 +45,7 @@ class ILCResult:
         metrics: one :class:`TrialMetrics` per trial.
         meta: robot name, joint names, surface and law parameters, dt, duration,
             disturbance, seed (JSON-ready).
+
     """
 
     trials: list[Trial] = field(default_factory=list)
@@ -106,37 +107,37 @@ class ILCResult:
 
     @property
     def mae_after_ts(self) -> np.ndarray:
-        """trials × n: mean |e| over [Ts, T] [rad]."""
+        """Trials × n: mean |e| over [Ts, T] [rad]."""
         return self._stack("mae_after_ts")
 
     @property
     def max_error_after_ts(self) -> np.ndarray:
-        """trials × n: max |e| over [Ts, T] [rad]."""
+        """Trials × n: max |e| over [Ts, T] [rad]."""
         return self._stack("max_error_after_ts")
 
     @property
     def rms_surface(self) -> np.ndarray:
-        """trials × n: RMS of S [rad/s]."""
+        """Trials × n: RMS of S [rad/s]."""
         return self._stack("rms_surface")
 
     @property
     def settling_time(self) -> np.ndarray:
-        """trials × n: measured settling time [s]."""
+        """Trials × n: measured settling time [s]."""
         return self._stack("settling_time")
 
     @property
     def settling_bound(self) -> np.ndarray:
-        """trials × n: the predefined-time bound for each trial's e(0) [s]."""
+        """Trials × n: the predefined-time bound for each trial's e(0) [s]."""
         return self._stack("settling_bound")
 
     @property
     def peak_torque(self) -> np.ndarray:
-        """trials × n: max |u| [N·m]."""
+        """Trials × n: max |u| [N·m]."""
         return self._stack("peak_torque")
 
     @property
     def peak_torque_after_transient(self) -> np.ndarray:
-        """trials × n: max |u| after the transient window [N·m]."""
+        """Trials × n: max |u| after the transient window [N·m]."""
         return self._stack("peak_torque_after_transient")
 
     @property

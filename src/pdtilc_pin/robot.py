@@ -241,9 +241,7 @@ def load_robot(
     try:
         model = pin.buildModelFromXML(xml)
     except (RuntimeError, ValueError) as err:
-        raise URDFParseError(
-            f"Pinocchio could not build a model from {path or 'the URDF string'}: {err}"
-        ) from err
+        raise URDFParseError(f"Pinocchio could not build a model from {path or 'the URDF string'}: {err}") from err
     _check_joints(model, name)
     if locked_joints is None:
         locked_joints = default_locks
@@ -258,9 +256,7 @@ def load_robot(
         try:
             model = pin.buildReducedModel(model, ids, q_ref)
         except (RuntimeError, ValueError) as err:
-            raise RobotLoadError(
-                f"Pinocchio could not lock joints {sorted(locks)} of {name!r}: {err}"
-            ) from err
+            raise RobotLoadError(f"Pinocchio could not lock joints {sorted(locks)} of {name!r}: {err}") from err
     if model.nv == 0:
         raise NoActuatedJointError(
             f"robot {name!r} has no actuated joint left"
@@ -302,9 +298,7 @@ def _resolve_source(
         # package://example-robot-data/robots/... resolves against share/.
         return source, _read(path), path, (erd.parent,), spec.gripper_joints
     path = Path(source)
-    looks_like_path = (
-        isinstance(source, Path) or path.suffix.lower() in {".urdf", ".xml"} or "/" in str(source)
-    )
+    looks_like_path = isinstance(source, Path) or path.suffix.lower() in {".urdf", ".xml"} or "/" in str(source)
     if not looks_like_path:
         raise UnknownRobotError(
             f"unknown robot {str(source)!r}; valid names are {available_robots()}, "

@@ -77,6 +77,7 @@ class Trial:
         [rad, rad/s, rad/s²]; u: applied torque [N·m]; e, edot: tracking error and
         its rate; s, sdot: sliding surface S and Ṡ; rho: ρ((I − M⁻¹·H2)⁻¹) at each
         sample; x0: initial state (q then v); s0: S0 = ė(0) + φ(e(0)).
+
     """
 
     t: np.ndarray
@@ -113,6 +114,7 @@ def simulate_trial(
     Raises:
         DivergenceError: the state turned non-finite or left ``divergence_bound``
             (the message gives the trial and the time).
+
     """
     n = robot.nv
     if law.n != n:
@@ -161,9 +163,7 @@ def simulate_trial(
         m = pin.crba(model, data, q)
         m = np.triu(m) + np.triu(m, 1).T
         h = pin.nonLinearEffects(model, data, q, v)
-        dist = (
-            check_state_disturbance(disturbance(half[j], q, v), n, disturbance) if state_dist else d_half[j]
-        )
+        dist = check_state_disturbance(disturbance(half[j], q, v), n, disturbance) if state_dist else d_half[j]
         qdd = np.linalg.solve(m - K, u0 + dist - h)
         return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd
 

@@ -41,6 +41,7 @@ class PredefinedTimeSurface:
         t_delta: time [s] after which the exponential term is dropped (paper's tΔ);
             None keeps it for the whole trial, which avoids the jump of S at tΔ.
         eps: regularisation ε [rad] of the singular |e|^(−λ) in φ'; ε = 0 leaves it singular.
+
     """
 
     Ts: float
@@ -66,9 +67,7 @@ class PredefinedTimeSurface:
                 raise ParameterError(f"surface {name} must be > 0, got {getattr(self, name)!r}")
         if self.eps < 0.0:
             raise ParameterError(f"surface eps (ε) must be >= 0, got {self.eps!r}")
-        if self.t_delta is not None and (
-            not isinstance(self.t_delta, (int, float)) or not self.t_delta > 0.0
-        ):
+        if self.t_delta is not None and (not isinstance(self.t_delta, (int, float)) or not self.t_delta > 0.0):
             raise ParameterError(f"surface t_delta must be None or > 0 [s], got {self.t_delta!r}")
 
     @classmethod
@@ -110,9 +109,7 @@ class PredefinedTimeSurface:
         """S(t) = ė + φ(e) − S0·exp(−α·t) [rad/s]."""
         return np.asarray(edot) + self.phi(e) - np.asarray(s0) * self.decay(t)
 
-    def derivative(
-        self, t: float, e: np.ndarray, edot: np.ndarray, eddot: np.ndarray, s0: np.ndarray
-    ) -> np.ndarray:
+    def derivative(self, t: float, e: np.ndarray, edot: np.ndarray, eddot: np.ndarray, s0: np.ndarray) -> np.ndarray:
         """Ṡ(t) = ë + φ'(e)·ė + α·S0·exp(−α·t) [rad/s²]."""
         return np.asarray(eddot) + self.dphi(e) * edot + self.alpha * np.asarray(s0) * self.decay(t)
 
