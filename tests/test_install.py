@@ -19,7 +19,9 @@ def test_non_editable_install_loads_two_link(tmp_path):
     cmd = [sys.executable, "-m", "pip", "install", "--no-deps", "--quiet", "--target", str(target), str(ROOT)]
     if all(importlib.util.find_spec(m) is not None for m in ("setuptools", "wheel")):
         cmd.insert(4, "--no-build-isolation")
-    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300)
+    # The compiled kernel is not what this test is about, and its build takes a minute.
+    build_env = {**os.environ, "PDTILC_NO_KERNEL": "1"}
+    subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300, env=build_env)
     assert (target / "pdtilc_pin" / "urdf" / "two_link_arm.urdf").is_file()
     script = (
         "import pdtilc_pin, pathlib; "

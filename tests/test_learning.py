@@ -70,7 +70,7 @@ def test_one_dof_linear_plant_matches_hand_derived_solution(with_memory):
     assert trial.s[0, 0] == 0.0
 
 
-PAPER_SHORT = {"Ts": 2.0, "duration": 4.0}
+PAPER_SHORT = {"Ts": 8.0, "duration": 20.0}  # the paper's own horizon: the kernel makes it cheap
 
 
 def _paper_run(seed, disturbance=None, trials=3):
@@ -94,12 +94,11 @@ def paper_runs():
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_paper_arm_learns(paper_runs, seed):
-    """Shortened horizon (Ts = 2 s, T = 4 s): two orders of magnitude by trial 3, below 1e-5 rad."""
+    """Ts = 8 s, T = 20 s: two orders of magnitude from trial 1 to trial 3, then below 1e-5 rad."""
     case1, case2 = paper_runs[seed]
     for result in (case1, case2):
         mae = result.mae_after_ts
-        # The worst joint drops 100×; a joint already near the integrator's floor in trial 1 only drops.
-        assert mae[2].max() <= mae[0].max() / 100, mae
+        assert np.all(mae[2] <= mae[0] / 100), mae  # every joint, two orders of magnitude
         assert np.all(mae[-1] < 1e-5), mae
         assert np.all(result.rho_max < 1.0)
     # The disturbance changes neither the level nor the convergence.

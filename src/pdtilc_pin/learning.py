@@ -72,6 +72,7 @@ def run_ilc(
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
     settle_tol: float = DEFAULT_SETTLE_TOL,
     transient_s: float = DEFAULT_TRANSIENT_S,
+    engine: str = "auto",
 ) -> ILCResult:
     """Run ``trials`` learning trials of ``duration`` seconds and return an :class:`ILCResult`.
 
@@ -81,6 +82,8 @@ def run_ilc(
         disturbance: d(t) or d(t, q, v) [N·m] added to the joint torques.
         progress: a callable ``(k, trials, result_so_far)``, True for the default
             printer, or None/False for silence.
+        engine: ``"auto"`` (the compiled kernel where it applies), ``"compiled"`` or
+            ``"python"`` (the reference implementation); both give the same trials.
 
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
@@ -132,6 +135,7 @@ def run_ilc(
                 disturbance=disturbance,
                 divergence_bound=divergence_bound,
                 trial_index=k,
+                engine=engine,
             )
         except DivergenceError as err:
             err.partial = result

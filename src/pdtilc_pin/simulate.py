@@ -20,14 +20,15 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from . import kernel
 from .disturbance import check_state_disturbance, depends_on_state, sample_disturbance
 from .exceptions import DivergenceError, ParameterError, ShapeError
-from .laws import LearningLaw
+from .laws import LearningLaw, PDTypeILC
 from .reference import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
 
-__all__ = ["DEFAULT_DIVERGENCE_BOUND", "Trial", "TimeGrid", "simulate_trial"]
+__all__ = ["DEFAULT_DIVERGENCE_BOUND", "ENGINES", "TimeGrid", "Trial", "simulate_trial"]
 
 DEFAULT_DIVERGENCE_BOUND = 1.0e4
 """A trial diverges when some |q| [rad] or |q̇| [rad/s] exceeds this, or turns non-finite."""
@@ -96,6 +97,10 @@ class Trial:
     ARRAYS = ("t", "q", "v", "qdd", "u", "e", "edot", "s", "sdot", "rho", "x0", "s0")
 
 
+ENGINES = ("auto", "compiled", "python")
+"""``auto``: the compiled kernel when it applies, else Python; ``compiled``/``python``: force one."""
+
+
 def simulate_trial(
     robot: Robot,
     reference: object,
@@ -108,8 +113,14 @@ def simulate_trial(
     disturbance: Callable[..., object] | None = None,
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
     trial_index: int = 1,
+    engine: str = "auto",
 ) -> Trial:
     """Run one trial from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0).
+
+    Args:
+        engine: ``"auto"`` (compiled kernel when it applies), ``"compiled"`` or ``"python"``.
+            Both compute the same trial; the Python one is the reference implementation
+            and also serves user-defined laws and state-dependent disturbances.
 
     Raises:
         DivergenceError: the state turned non-finite or left ``divergence_bound``
@@ -117,6 +128,8 @@ def simulate_trial(
 
     """
     n = robot.nv
+    if engine not in ENGINES:
+        raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
     if law.n != n:
         raise ShapeError(f"the learning law is sized for {law.n} joints; robot {robot.name!r} has {n}")
     x0 = np.asarray(x0, dtype=float)
@@ -132,20 +145,137 @@ def simulate_trial(
 
     half = grid.half_times
     qd, vd, ad = sample_reference(reference, half, n)
-    decay = surface.decay(half)
     u_half = np.empty((2 * steps + 1, n))
     u_half[0::2] = u_memory
     u_half[1::2] = 0.5 * (u_memory[:-1] + u_memory[1:])
     state_dist = disturbance is not None and depends_on_state(disturbance)
-    if disturbance is None:
-        d_half = np.zeros((2 * steps + 1, n))
-    elif state_dist:
-        d_half = None
-    else:
-        d_half = sample_disturbance(disturbance, half, n)
+    d_half = (
+        None
+        if state_dist
+        else (np.zeros((2 * steps + 1, n)) if disturbance is None else sample_disturbance(disturbance, half, n))
+    )
+    s0 = surface.initial_value(x0[:n] - qd[0], x0[n:] - vd[0])
+    inputs = _StageInputs(half, qd, vd, ad, surface.decay(half), u_half, d_half, s0)
 
-    q0, v0 = x0[:n], x0[n:]
-    s0 = surface.initial_value(q0 - qd[0], v0 - vd[0])
+    lib, why_not = _compiled_engine(engine, robot, law, state_dist)
+    if lib is not None:
+        out = _run_compiled(lib, robot, surface, law, inputs, x0, grid, divergence_bound, trial_index)
+    else:
+        if engine == "compiled":
+            raise ParameterError(f"engine='compiled' cannot run this trial: {why_not}")
+        out = _run_python(
+            robot, surface, law, inputs, x0, grid, disturbance if state_dist else None, divergence_bound, trial_index
+        )
+    rho = _rho_along(law, out.pop("mass"))
+    out.setdefault("s0", s0)
+    return Trial(t=grid.times, rho=rho, x0=x0.copy(), **out)
+
+
+@dataclass(frozen=True)
+class _StageInputs:
+    """Everything known before the trial, on the half-step grid (2N + 1 rows)."""
+
+    t: np.ndarray
+    qd: np.ndarray
+    vd: np.ndarray
+    ad: np.ndarray
+    decay: np.ndarray
+    u_memory: np.ndarray
+    disturbance: np.ndarray | None
+    s0: np.ndarray
+
+
+def _compiled_engine(engine: str, robot: Robot, law: LearningLaw, state_dist: bool) -> tuple[object, str]:
+    """(kernel, "") when the compiled kernel can run this trial, else (None, reason)."""
+    if engine == "python":
+        return None, "engine='python' was asked for"
+    if not (isinstance(law, PDTypeILC) and type(law).affine_input is PDTypeILC.affine_input):
+        return None, f"the kernel implements PDTypeILC only, not {type(law).__name__}"
+    if state_dist:
+        return None, "the kernel takes time-only disturbances d(t), not d(t, q, v)"
+    if not kernel.supports_model(robot.model):
+        return None, "the model has a joint type the kernel does not know"
+    lib = kernel.load_kernel()
+    if lib is None:
+        return None, kernel.kernel_status()
+    return lib, ""
+
+
+def _run_compiled(
+    lib: object,
+    robot: Robot,
+    surface: PredefinedTimeSurface,
+    law: PDTypeILC,
+    inputs: _StageInputs,
+    x0: np.ndarray,
+    grid: TimeGrid,
+    bound: float,
+    trial_index: int,
+) -> dict[str, np.ndarray]:
+    status, fail_time, out = kernel.run_trial_kernel(
+        lib,
+        kernel.model_arrays(robot.model),
+        n=robot.nv,
+        steps=grid.steps,
+        dt=grid.dt,
+        qd=inputs.qd,
+        vd=inputs.vd,
+        ad=inputs.ad,
+        decay=inputs.decay,
+        u_half=inputs.u_memory,
+        d_half=inputs.disturbance,
+        H1=law.H1,
+        H2=law.H2,
+        surface=surface,
+        x0=x0,
+        bound=bound,
+    )
+    if status == 1:
+        i = int(round(fail_time / grid.dt))
+        raise _divergence(trial_index, fail_time, out["q"][i], out["v"][i], bound)
+    if status == 2:
+        raise DivergenceError(
+            f"trial {trial_index}: M(q) − H2 is singular at t = {fail_time:.6g} s", trial=trial_index, time=fail_time
+        )
+    if status != 0:
+        raise DivergenceError(
+            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
+        )
+    return out
+
+
+def _divergence(trial_index: int, t_fail: float, q: np.ndarray, v: np.ndarray, bound: float) -> DivergenceError:
+    return DivergenceError(
+        f"trial {trial_index} diverged at t = {t_fail:.6g} s: max |q| = {np.abs(q).max():.3g} rad, "
+        f"max |q̇| = {np.abs(v).max():.3g} rad/s (bound {bound:g}; non-finite counts too)",
+        trial=trial_index,
+        time=float(t_fail),
+    )
+
+
+def _run_python(
+    robot: Robot,
+    surface: PredefinedTimeSurface,
+    law: LearningLaw,
+    inputs: _StageInputs,
+    x0: np.ndarray,
+    grid: TimeGrid,
+    state_disturbance: Callable[..., object] | None,
+    bound: float,
+    trial_index: int,
+) -> dict[str, np.ndarray]:
+    """The reference implementation: the same RK4 loop, stage by stage in numpy."""
+    n, steps, dt = robot.nv, grid.steps, grid.dt
+    half, qd, vd, ad, decay, u_half, d_half, s0 = (
+        inputs.t,
+        inputs.qd,
+        inputs.vd,
+        inputs.ad,
+        inputs.decay,
+        inputs.u_memory,
+        inputs.disturbance,
+        inputs.s0,
+    )
     model, data = robot.model, robot.data
     K = law.acceleration_gain
     c, a, b, lam, alpha, eps = surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps
@@ -163,66 +293,48 @@ def simulate_trial(
         m = pin.crba(model, data, q)
         m = np.triu(m) + np.triu(m, 1).T
         h = pin.nonLinearEffects(model, data, q, v)
-        dist = check_state_disturbance(disturbance(half[j], q, v), n, disturbance) if state_dist else d_half[j]
+        if state_disturbance is not None:
+            dist = check_state_disturbance(state_disturbance(half[j], q, v), n, state_disturbance)
+        else:
+            dist = d_half[j]
         qdd = np.linalg.solve(m - K, u0 + dist - h)
-        return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd
+        return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd, m
 
-    out = {name: np.empty((steps + 1, n)) for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")}
-    q, v = q0.copy(), v0.copy()
-    dt = grid.dt
+    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
+    out = {name: np.empty((steps + 1, n)) for name in names}
+    mass = np.empty((steps + 1, n, n))
+    q, v = x0[:n].copy(), x0[n:].copy()
     for i in range(steps + 1):
         j = 2 * i
         try:
-            a1, u, e, ed, s, sd = stage(q, v, j)
+            a1, u, e, ed, s, sd, mass[i] = stage(q, v, j)
         except np.linalg.LinAlgError as err:
             raise DivergenceError(
                 f"trial {trial_index}: M(q) − H2 is singular at t = {half[j]:.6g} s ({err})",
                 trial=trial_index,
                 time=float(half[j]),
             ) from err
-        for name, value in (
-            ("q", q),
-            ("v", v),
-            ("qdd", a1),
-            ("u", u),
-            ("e", e),
-            ("edot", ed),
-            ("s", s),
-            ("sdot", sd),
-        ):
+        for name, value in zip(names, (q, v, a1, u, e, ed, s, sd)):
             out[name][i] = value
         if i == steps:
             break
-        a2 = stage(q + 0.5 * dt * v, v + 0.5 * dt * a1, j + 1)[0]
         v2 = v + 0.5 * dt * a1
+        a2 = stage(q + 0.5 * dt * v, v2, j + 1)[0]
         v3 = v + 0.5 * dt * a2
         a3 = stage(q + 0.5 * dt * v2, v3, j + 1)[0]
         v4 = v + dt * a3
         a4 = stage(q + dt * v3, v4, j + 2)[0]
         q = q + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
         v = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        if (
-            not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
-            or max(np.abs(q).max(), np.abs(v).max()) > divergence_bound
-        ):
-            t_fail = (i + 1) * dt
-            raise DivergenceError(
-                f"trial {trial_index} diverged at t = {t_fail:.6g} s: max |q| = {np.abs(q).max():.3g} rad, "
-                f"max |q̇| = {np.abs(v).max():.3g} rad/s (bound {divergence_bound:g}; non-finite counts too)",
-                trial=trial_index,
-                time=float(t_fail),
-            )
-    rho = _rho_along(robot, law, out["q"])
-    return Trial(t=grid.times, rho=rho, x0=x0.copy(), s0=s0, **out)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or max(np.abs(q).max(), np.abs(v).max()) > bound:
+            raise _divergence(trial_index, (i + 1) * dt, q, v, bound)
+    out["mass"] = mass
+    return out
 
 
-def _rho_along(robot: Robot, law: LearningLaw, q: np.ndarray) -> np.ndarray:
-    """ρ((I − M⁻¹·H2)⁻¹) at each sample, batched over the trial (NaN for laws without ρ)."""
+def _rho_along(law: LearningLaw, mass: np.ndarray) -> np.ndarray:
+    """ρ((I − M⁻¹·H2)⁻¹) at each sample from the stacked M(q_i) (NaN for laws without ρ)."""
     rho_fn = getattr(law, "rho", None)
     if rho_fn is None:
-        return np.full(len(q), np.nan)
-    minv = np.empty((len(q), robot.nv, robot.nv))
-    for i, qi in enumerate(q):
-        m = pin.computeMinverse(robot.model, robot.data, qi)
-        minv[i] = np.triu(m) + np.triu(m, 1).T
-    return np.asarray(rho_fn(minv), dtype=float)
+        return np.full(len(mass), np.nan)
+    return np.asarray(rho_fn(np.linalg.inv(mass)), dtype=float)

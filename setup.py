@@ -1,0 +1,71 @@
+"""Build the optional compiled trial kernel against pip's Pinocchio (``pin``) headers.
+
+Everything else about the package lives in pyproject.toml. The kernel is optional:
+when its build fails, the install goes on and pdtilc_pin falls back to its pure
+Python simulator (same results, slower), saying so once at run time.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from setuptools import Extension, setup
+from setuptools.command.build_ext import build_ext
+
+
+def _cmeel_prefix() -> Path | None:
+    """The cmeel.prefix folder that holds Pinocchio's headers and libraries."""
+    for entry in sys.path:
+        prefix = Path(entry) / "cmeel.prefix"
+        if (prefix / "include" / "pinocchio").is_dir():
+            return prefix
+    return None
+
+
+class OptionalBuildExt(build_ext):
+    """build_ext that warns instead of failing when the kernel cannot be compiled."""
+
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as err:  # noqa: BLE001 - any compiler failure keeps the pure Python path
+            print(f"pdtilc_pin: compiled kernel not built ({err}); the Python simulator will be used")
+
+    def build_extension(self, ext: Extension) -> None:
+        try:
+            super().build_extension(ext)
+        except Exception as err:  # noqa: BLE001
+            print(f"pdtilc_pin: compiled kernel not built ({err}); the Python simulator will be used")
+
+
+ext_modules = []
+prefix = _cmeel_prefix()
+if os.environ.get("PDTILC_NO_KERNEL"):
+    print("pdtilc_pin: PDTILC_NO_KERNEL is set; the compiled kernel is not built")
+elif prefix is not None:
+    ext_modules.append(
+        Extension(
+            "pdtilc_pin._trial_kernel",
+            sources=["src/pdtilc_pin/_kernel/trial_kernel.cpp"],
+            include_dirs=[str(prefix / "include"), str(prefix / "include" / "eigen3")],
+            library_dirs=[str(prefix / "lib")],
+            libraries=["pinocchio_default"],
+            define_macros=[
+                ("PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION", None),
+                ("BOOST_MPL_LIMIT_LIST_SIZE", "30"),
+                ("BOOST_MPL_LIMIT_VECTOR_SIZE", "30"),
+                ("BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", None),
+                ("NDEBUG", None),
+            ],
+            extra_compile_args=["-std=c++17", "-O2", "-w"],
+            # site-packages/pdtilc_pin/ → site-packages/cmeel.prefix/lib; kernel.py also preloads it.
+            runtime_library_dirs=["$ORIGIN/../cmeel.prefix/lib"],
+            language="c++",
+        )
+    )
+else:
+    print("pdtilc_pin: Pinocchio headers not found at build time; the Python simulator will be used")
+
+setup(ext_modules=ext_modules, cmdclass={"build_ext": OptionalBuildExt})

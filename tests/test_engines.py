@@ -1,0 +1,126 @@
+"""The compiled kernel computes the same trials as the Python reference implementation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pdtilc_pin as p
+from pdtilc_pin import kernel
+from pdtilc_pin.simulate import TimeGrid, simulate_trial
+
+requires_kernel = pytest.mark.skipif(kernel.kernel_status() != "compiled", reason=kernel.kernel_status())
+
+
+def _gains_for(robot: p.Robot) -> p.PDTypeILC:
+    # H2 = 10·max eigenvalue of M along a few configurations: ρ < 1 comfortably.
+    top = max(np.linalg.eigvalsh(robot.mass_matrix(robot.neutral() + 0.1 * k)).max() for k in range(3))
+    return p.PDTypeILC(np.full(robot.nv, 20.0 * top), np.full(robot.nv, 10.0 * top))
+
+
+@requires_kernel
+# Not every arm: near e = 0 the law's φ'(e) ~ |e|^(−λ) amplifies rounding, so on a light,
+# stiffly tuned arm (kinova, 4.4 kg, H2 = 10·max eig M) the engines drift apart to ~1e-6 relative
+# in q̈ by the second trial — the same arithmetic, in another order. See test_paper_case_engines_agree.
+@pytest.mark.parametrize("name", ["two_link", "ur5", "panda"])
+def test_compiled_matches_python(name):
+    robot = p.load_robot(name)
+    n = robot.nv
+    law = p.PDTypeILC.paper() if name == "two_link" else _gains_for(robot)
+    ref = p.SinusoidReference(amplitude=np.full(n, 0.3), omega=np.linspace(1.0, 2.0, n), offset=0.1)
+    surface = p.PredefinedTimeSurface(Ts=0.2, alpha=50.0)
+    grid = TimeGrid(0.3, 1e-3)
+    rng = np.random.default_rng(8)
+    disturbance = (lambda t: np.sin(t) * np.ones(n)) if name != "two_link" else p.paper_disturbance
+    mem_c = mem_p = None
+    for _ in range(2):
+        x0 = np.concatenate([rng.uniform(-0.5, 0.5, n), rng.uniform(-1, 1, n)])
+        tc = simulate_trial(robot, ref, surface, law, x0, mem_c, grid, disturbance=disturbance, engine="compiled")
+        tp = simulate_trial(robot, ref, surface, law, x0, mem_p, grid, disturbance=disturbance, engine="python")
+        for field in p.Trial.ARRAYS:
+            a, b = getattr(tc, field), getattr(tp, field)
+            scale = max(1.0, float(np.abs(b).max()))
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * scale, err_msg=field)
+        assert np.all(tc.s[0] == 0.0) and np.all(tp.s[0] == 0.0)
+        mem_c, mem_p = tc.u, tp.u
+
+
+@requires_kernel
+def test_compiled_divergence_is_reported():
+    robot = p.load_robot("two_link")
+    with pytest.raises(p.DivergenceError, match=r"trial 1 diverged at t = "):
+        p.run_ilc(
+            robot,
+            p.SinusoidReference.paper(),
+            p.PredefinedTimeSurface.paper(Ts=0.1),
+            p.PDTypeILC.paper(),
+            trials=1,
+            duration=0.2,
+            initial_states=[[0, 0, 0, 2e4]],
+            engine="compiled",
+        )
+
+
+def test_compiled_refuses_state_disturbance():
+    robot = p.load_robot("two_link")
+    with pytest.raises(p.ParameterError, match=r"engine='compiled' cannot run this trial: .*d\(t, q, v\)"):
+        p.run_ilc(
+            robot,
+            p.SinusoidReference.paper(),
+            p.PredefinedTimeSurface.paper(Ts=0.1),
+            p.PDTypeILC.paper(),
+            trials=1,
+            duration=0.2,
+            seed=0,
+            disturbance=lambda t, q, v: 0 * q,
+            engine="compiled",
+        )
+
+
+def test_unknown_engine():
+    robot = p.load_robot("two_link")
+    with pytest.raises(p.ParameterError, match=r"engine must be one of \('auto', 'compiled', 'python'\), got 'gpu'"):
+        p.run_ilc(
+            robot,
+            p.SinusoidReference.paper(),
+            p.PredefinedTimeSurface.paper(Ts=0.1),
+            p.PDTypeILC.paper(),
+            trials=1,
+            duration=0.2,
+            seed=0,
+            engine="gpu",
+        )
+
+
+def test_model_arrays_rebuild_the_same_dynamics():
+    """The joint-by-joint description carries every inertia and placement (checked in Python)."""
+    robot = p.load_robot("panda")
+    arrays = kernel.model_arrays(robot.model)
+    assert arrays["njoints"] == robot.model.njoints
+    masses = arrays["inertias"][1:, 0]
+    np.testing.assert_allclose(masses.sum(), robot.total_mass, rtol=1e-12)
+
+
+@requires_kernel
+def test_paper_case_engines_agree():
+    """Case 2 with the paper's parameters (T = 10 s, two trials): agreement to 1e-9 relative."""
+    x0 = p.paper_initial_states(2, 2, seed=0)
+    runs = [
+        p.run_ilc(
+            p.load_robot("two_link"),
+            p.SinusoidReference.paper(),
+            p.PredefinedTimeSurface.paper(),
+            p.PDTypeILC.paper(),
+            trials=2,
+            duration=10.0,
+            initial_states=x0,
+            disturbance=p.paper_disturbance,
+            engine=engine,
+        )
+        for engine in ("compiled", "python")
+    ]
+    for tc, tp in zip(runs[0].trials, runs[1].trials):
+        for field in ("q", "v", "u", "e", "s"):
+            a, b = getattr(tc, field), getattr(tp, field)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field)
+    np.testing.assert_allclose(runs[0].mae_after_ts, runs[1].mae_after_ts, rtol=1e-6)
