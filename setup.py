@@ -28,12 +28,14 @@ class OptionalBuildExt(build_ext):
     """build_ext that warns instead of failing when the kernel cannot be compiled."""
 
     def run(self) -> None:
+        """Build, or explain why not."""
         try:
             super().run()
         except Exception as err:  # noqa: BLE001 - any compiler failure keeps the pure Python path
             print(f"pdtilc_pin: compiled kernel not built ({err}); the Python simulator will be used")
 
     def build_extension(self, ext: Extension) -> None:
+        """Build one extension, or explain why not."""
         try:
             super().build_extension(ext)
         except Exception as err:  # noqa: BLE001

@@ -36,6 +36,7 @@ PAPER_TS = 8.0  # [s]
 PAPER_MAE_CLAIM = 0.004  # [rad], "lower than 0.004" from trial 2
 PAPER_TORQUE_CLAIM = (60.0, 30.0)  # [N·m], u1 and u2 "after the first few seconds"
 LAMBDA_READINGS = (1.0 / 7.0, 0.5, 0.7)
+SETTLING_SLACK_S = 0.05  # [s], allowance for the 1 ms grid and the settling tolerance
 
 
 @dataclass(frozen=True)
@@ -147,6 +148,19 @@ def evaluate_claims(case1: ILCResult | None, case2: ILCResult | None) -> list[Cl
                 f"trials ≥ 2: measured settling time (|e| ≤ {result.metrics[0].settle_tol:g} rad for good) ≤ Ts",
                 f"latest {np.max(settle):.3f} s (bounds up to {np.max(bound):.3f} s)",
                 bool(np.all(settle <= result.surface.Ts)),
+            )
+        )
+        late = settle > bound + SETTLING_SLACK_S
+        s_before = max(float(np.abs(t.s[t.t < result.surface.Ts]).max()) for t in result.trials[1:])
+        claims.append(
+            Claim(
+                f"{label}: Theorem 2: on the surface the error settles by t_s(e(0)) = (2·Ts/π)·arctan(√(b/a)·|e(0)|^λ)",
+                f"trials ≥ 2, each joint: measured settling ≤ t_s(e(0)) + {SETTLING_SLACK_S:g} s",
+                f"{int(late.sum())} of {late.size} trial-joints settle later (worst by "
+                f"{float(np.max(settle - bound)):.2f} s). The run is not on the surface before Ts: max |S| over "
+                f"[0, Ts) in trials ≥ 2 is {s_before:.2g} rad/s, since each trial starts from a new state and the "
+                "memory holds the torque of another error path there",
+                not bool(late.any()),
             )
         )
         claims.append(

@@ -64,11 +64,16 @@ def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
     return head, rows
 
 
+def _cell(text: str) -> str:
+    """Escape a Markdown table cell (|e| would otherwise split the cell)."""
+    return text.replace("|", "\\|")
+
+
 def markdown_table(result: ILCResult) -> str:
     """Per-trial metrics as a Markdown table."""
     head, rows = _rows(result)
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines = ["| " + " | ".join(_cell(h) for h in head) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
     return "\n".join(lines)
 
 
@@ -123,7 +128,9 @@ def write_report(
             "| claim | criterion | measured | verdict |",
             "|---|---|---|---|",
         ]
-        lines += [f"| {c.claim} | {c.criterion} | {c.measured} | **{c.verdict}** |" for c in claims]
+        lines += [
+            f"| {_cell(c.claim)} | {_cell(c.criterion)} | {_cell(c.measured)} | **{c.verdict}** |" for c in claims
+        ]
         lines.append("")
     for heading, body in sections:
         lines += [f"## {heading}", "", body.rstrip(), ""]
