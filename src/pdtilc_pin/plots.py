@@ -17,6 +17,14 @@ from .results import ILCResult  # noqa: E402
 __all__ = ["plot_control", "plot_mae", "plot_settling", "plot_tracking", "write_figures"]
 
 
+MAX_POINTS = 4000
+"""Lines are drawn from at most this many samples (every k-th): the same picture, far faster."""
+
+
+def _thin(n_samples: int) -> slice:
+    return slice(None, None, max(1, int(np.ceil(n_samples / MAX_POINTS))))
+
+
 def _reference_on(result: ILCResult, k: int) -> np.ndarray:
     """q_d on trial k's grid: q − e (exact, no need to rebuild the reference)."""
     trial = result.trials[k - 1]
@@ -45,13 +53,14 @@ def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: s
     for r, k in enumerate(trials):
         trial = result.trials[k - 1]
         qd = _reference_on(result, k)
+        sl = _thin(len(trial.t))
         for j in range(rows_per_trial * cols):
             ax = axes[r * rows_per_trial + j // cols][j % cols]
             if j >= n:
                 ax.axis("off")
                 continue
-            ax.plot(trial.t, qd[:, j], "k--", lw=1.2, label="reference")
-            ax.plot(trial.t, trial.q[:, j], lw=1.0, label="joint")
+            ax.plot(trial.t[sl], qd[sl, j], "k--", lw=1.2, label="reference")
+            ax.plot(trial.t[sl], trial.q[sl, j], lw=1.0, label="joint")
             ax.axvline(ts, color="r", lw=0.8, ls=":", label="Ts")
             ax.set_title(f"trial {k}: {_joint_label(result, j)}", fontsize=9)
             ax.set_ylabel("q [rad]", fontsize=8)
@@ -102,8 +111,9 @@ def plot_control(result: ILCResult, k: int, path: Path, title: str, limits: Sequ
     """Applied torque at trial k (paper Fig. 9), with optional claimed bounds per joint."""
     trial = result.trials[k - 1]
     fig, ax = plt.subplots(figsize=(7, 4.2))
+    sl = _thin(len(trial.t))
     for j in range(trial.u.shape[1]):
-        ax.plot(trial.t, trial.u[:, j], lw=1.0, label=f"u{j + 1} ({_joint_label(result, j)})")
+        ax.plot(trial.t[sl], trial.u[sl, j], lw=1.0, label=f"u{j + 1} ({_joint_label(result, j)})")
         if limits is not None and j < len(limits):
             ax.axhline(limits[j], color=f"C{j}", lw=0.7, ls=":")
             ax.axhline(-limits[j], color=f"C{j}", lw=0.7, ls=":")

@@ -50,7 +50,10 @@ def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
     head += ["max|e| after Ts [rad]", "settling [s] (bound)", "peak |u| after transient [N·m]", "max ρ"]
     rows = []
     for k, m in enumerate(result.metrics, start=1):
-        settle = ", ".join(f"{_fmt(s)} ({b:.2f})" for s, b in zip(m.settling_time, m.settling_bound))
+        settle = ", ".join(
+            f"{s:.2f} ({b:.2f})" if math.isfinite(s) else f"never ({b:.2f})"
+            for s, b in zip(m.settling_time, m.settling_bound)
+        )
         rows.append(
             [str(k)]
             + [_fmt(x) for x in m.mae_after_ts]
