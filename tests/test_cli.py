@@ -83,3 +83,23 @@ def test_robots_lists_arms_with_dof_and_mass():
     lines = {line.split()[0]: line.split() for line in out.splitlines()[1:]}
     assert lines["two_link"][1:3] == ["2", "15.000"]
     assert lines["ur5"][1] == "6" and lines["panda"][1] == "7"
+
+
+def test_run_with_a_config_naming_only_the_robot(tmp_path, capsys):
+    config = tmp_path / "ur5.toml"
+    config.write_text('[robot]\nsource = "ur5"\n')
+    out = tmp_path / "out"
+    assert main(["run", str(config), "--trials", "2", "--duration", "3", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "gains derived from M(q)" in text and "max ρ((I − M⁻¹·H2)⁻¹) = 0.02" in text
+    assert (out / "REPORT.md").is_file() and (out / "mae_vs_trial.png").is_file()
+
+
+def test_run_shipped_config_by_name(tmp_path):
+    assert main(["run", "paper", "--trials", "1", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "run" / "trials.npz").is_file()
+
+
+def test_run_missing_config_lists_shipped(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "none.toml")]) == 2
+    assert "shipped configs are ['paper', 'paper_case2']" in capsys.readouterr().err

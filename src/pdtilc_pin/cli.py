@@ -145,6 +145,36 @@ def _ambiguities(args: argparse.Namespace) -> str:
     )
 
 
+def _run(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .experiment import run_experiment, summary, write_outputs
+    from .resources import shipped_configs
+
+    source = Path(args.config)
+    shipped = shipped_configs()
+    if not source.is_file() and args.config in shipped:
+        source = shipped[args.config]
+    if not source.is_file():
+        raise PdtilcError(f"config file not found: {args.config!r}; shipped configs are {sorted(shipped)}")
+    config = load_config(source).with_overrides(
+        trials=args.trials,
+        duration=args.duration,
+        out=args.out,
+        seed=args.seed,
+        engine=args.engine,
+        html=True if args.html else None,
+    )
+    start = time.perf_counter()
+    exp, result = run_experiment(config, progress=True)
+    out = config.output_dir()
+    write_outputs(exp, result, out, html=config.html)
+    print(summary(exp, result))
+    print(
+        f"\nwrote {out / 'REPORT.md'}, figures and the saved run ({out / 'run'}) in {time.perf_counter() - start:.1f} s"
+    )
+    return 0
+
+
 def _robots(args: argparse.Namespace) -> int:
     from .robot import available_robots, load_robot
 
@@ -172,6 +202,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-sensitivity", action="store_true", help="skip the λ and T = 30 s sensitivity runs")
     p.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
     p.set_defaults(func=_paper)
+
+    c = sub.add_parser("run", help="run an experiment described by a TOML config (only [robot] source is required)")
+    c.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
+    c.add_argument("--trials", type=int, help="override run.trials")
+    c.add_argument("--duration", type=float, help="override run.duration [s]")
+    c.add_argument("--seed", type=int, help="override run.seed")
+    c.add_argument("--engine", choices=["auto", "compiled", "python"], help="override run.engine")
+    c.add_argument("--out", help="override output.dir")
+    c.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
+    c.set_defaults(func=_run)
 
     r = sub.add_parser("robots", help="list the robots that load, with DOF and mass")
     r.set_defaults(func=_robots)

@@ -12,7 +12,7 @@ import numpy as np
 
 from .exceptions import ShapeError
 
-__all__ = ["PaperDisturbance", "paper_disturbance"]
+__all__ = ["PaperDisturbance", "SinusoidDisturbance", "paper_disturbance"]
 
 
 class PaperDisturbance:
@@ -69,3 +69,30 @@ def check_state_disturbance(value: object, n: int, disturbance: object) -> np.nd
     if arr.shape != (n,):
         raise ShapeError(f"disturbance {disturbance!r} returned shape {arr.shape}; ({n},) is expected")
     return arr
+
+
+class SinusoidDisturbance:
+    """d_i(t) = offset_i + amplitude_i·sin(omega_i·t) [N·m], per joint (scalars broadcast)."""
+
+    def __init__(self, amplitude: object, omega: object = 1.0, offset: object = 0.0, n: int | None = None) -> None:
+        parts = [np.atleast_1d(np.asarray(x, dtype=float)) for x in (amplitude, omega, offset)]
+        size = n if n is not None else max(len(x) for x in parts)
+        for name, x in zip(("amplitude", "omega", "offset"), parts):
+            if x.ndim != 1 or len(x) not in (1, size):
+                raise ShapeError(f"SinusoidDisturbance {name} has {x.size} entries; expected 1 or {size}")
+        self.amplitude, self.omega, self.offset = (np.broadcast_to(x, (size,)).copy() for x in parts)
+
+    def __call__(self, t: float) -> np.ndarray:
+        """d(t) [N·m]."""
+        return self.offset + self.amplitude * np.sin(self.omega * t)
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        """D on a grid, ``len(times) × n``."""
+        return self.offset + self.amplitude * np.sin(np.outer(np.asarray(times, dtype=float), self.omega))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """Plain lists, for metadata."""
+        return {"amplitude": self.amplitude.tolist(), "omega": self.omega.tolist(), "offset": self.offset.tolist()}
+
+    def __repr__(self) -> str:
+        return f"SinusoidDisturbance({self.to_dict()})"

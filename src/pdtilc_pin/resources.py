@@ -7,7 +7,14 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
-__all__ = ["EXAMPLE_ROBOTS", "SHIPPED_ROBOTS", "ExampleRobot", "example_robot_data_dir", "shipped_urdf"]
+__all__ = [
+    "EXAMPLE_ROBOTS",
+    "SHIPPED_ROBOTS",
+    "ExampleRobot",
+    "example_robot_data_dir",
+    "shipped_configs",
+    "shipped_urdf",
+]
 
 SHIPPED_ROBOTS: dict[str, str] = {"two_link": "two_link_arm.urdf"}
 """Shipped robot name → file name inside the packaged ``urdf`` folder."""
@@ -53,6 +60,12 @@ def shipped_urdf(name: str) -> Path:
         return Path(str(packaged))
     # Running from a source checkout without an install: the top-level urdf/ folder.
     return Path(__file__).resolve().parents[2] / "urdf" / filename
+
+
+def shipped_configs() -> dict[str, Path]:
+    """Shipped experiment configs: name → TOML path (``paper``, ``paper_case2``)."""
+    folder = Path(__file__).resolve().parent / "configs"
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
 
 
 def example_robot_data_dir() -> Path | None:
