@@ -1,0 +1,191 @@
+"""Speed of the simulator against the bare Pinocchio calls it needs, measured in one run.
+
+    python benchmarks/bench_speed.py [--json benchmarks/results.json] [--quick]
+
+For two_link, UR5 and Panda: the cost of one controlled RK4 stage of the real
+simulator (compiled kernel and numpy reference engine), the cost of the bare Pinocchio
+calls one stage needs (crba + nonLinearEffects, called from Python, and from C++),
+and their ratio; the wall time of the full ``pdtilc paper`` (both cases, 20 trials of
+20 s), of one 20 s trial of UR5 and of Panda; the peak memory of a 10-trial paper
+run; batched Monte Carlo trials per second against B. Prints a table, writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+import pdtilc_pin as p
+from pdtilc_pin import kernel
+from pdtilc_pin.batch import run_ilc_batch
+from pdtilc_pin.config import parse_config
+from pdtilc_pin.experiment import build_experiment
+from pdtilc_pin.simulate import TimeGrid, simulate_trial
+
+
+def best_of(fn, repeats: int) -> float:
+    """Smallest wall time of ``repeats`` calls [s] (the least disturbed by other load)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def bare_python_call(robot: p.Robot, q: np.ndarray, v: np.ndarray, calls: int = 20000) -> float:
+    """Seconds per crba + nonLinearEffects pair, called from Python."""
+    model, data = robot.model, robot.data
+
+    def loop():
+        for _ in range(calls):
+            pin.crba(model, data, q)
+            pin.nonLinearEffects(model, data, q, v)
+
+    return best_of(loop, 5) / calls
+
+
+def bare_cpp_call(robot: p.Robot, q: np.ndarray, v: np.ndarray, calls: int = 200000) -> float:
+    """Seconds per crba + nonLinearEffects pair inside the kernel (no Python in the loop)."""
+    lib = kernel.load_kernel()
+    arrays = kernel.model_arrays(robot.model)
+    args = kernel._model_call_args(arrays)
+    qc, vc = np.ascontiguousarray(q), np.ascontiguousarray(v)
+    return best_of(lambda: lib.pdtilc_bare_calls(*args, robot.nv, kernel._ptr(qc), kernel._ptr(vc), calls), 5) / calls
+
+
+def experiment_for(name: str):
+    if name == "two_link":
+        robot = p.load_robot("two_link")
+        return robot, p.SinusoidReference.paper(), p.PredefinedTimeSurface.paper(), p.PDTypeILC.paper()
+    exp = build_experiment(parse_config({"robot": {"source": name}, "run": {"duration": 20.0}}))
+    return exp.robot, exp.reference, exp.surface, exp.law
+
+
+def stage_cost(name: str, engine: str, duration: float) -> float:
+    """Seconds per controlled RK4 stage: one trial's wall time / (4·steps)."""
+    robot, ref, surface, law = experiment_for(name)
+    grid = TimeGrid(duration, 1e-3)
+    x0 = np.concatenate([robot.neutral() + 0.05, np.zeros(robot.nv)])
+    if name == "two_link":
+        x0 = np.array([1.0, -2.0, 0.5, 3.0])
+    run = lambda: simulate_trial(robot, ref, surface, law, x0, None, grid, engine=engine)  # noqa: E731
+    return best_of(run, 3 if engine == "compiled" else 1) / (4 * grid.steps)
+
+
+def paper_wall_time() -> float:
+    """Wall time of `pdtilc paper --no-sensitivity` (both cases, 20 trials of 20 s, figures, report)."""
+    with tempfile.TemporaryDirectory() as out:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pdtilc_pin.cli", "paper", "--no-sensitivity", "--out", out],
+                       check=True, capture_output=True)
+        return time.perf_counter() - t0
+
+
+def paper_simulation_time() -> float:
+    """Wall time of the 20 trials alone (both cases), in this process."""
+    from pdtilc_pin.paper import run_paper_case
+
+    t0 = time.perf_counter()
+    run_paper_case(1)
+    run_paper_case(2)
+    return time.perf_counter() - t0
+
+
+def peak_memory_mib() -> tuple[float, float, float]:
+    """Memory of one 10-trial paper case in a fresh process [MiB].
+
+    Returns (peak resident set of the process, resident set after the imports alone,
+    peak of the allocations traced during the run — numpy arrays included).
+    """
+    code = (
+        "import resource, tracemalloc; from pdtilc_pin.paper import run_paper_case; "
+        "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; tracemalloc.start(); r = run_paper_case(1); "
+        "peak = tracemalloc.get_traced_memory()[1]; "
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, base, peak)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    return float(out[-3]) / 1024, float(out[-2]) / 1024, float(out[-1]) / 2**20
+
+
+def one_trial_time(name: str) -> float:
+    robot, ref, surface, law = experiment_for(name)
+    x0 = np.concatenate([robot.neutral() + 0.05, np.zeros(robot.nv)])
+    return best_of(lambda: simulate_trial(robot, ref, surface, law, x0, None, TimeGrid(20.0, 1e-3)), 3)
+
+
+def batch_rates(sizes: list[int], trials: int, duration: float) -> dict[int, float]:
+    """Trials per second for B runs of the paper's setup advanced together."""
+    robot, ref, surface, law = experiment_for("two_link")
+    rates = {}
+    for b in sizes:
+        t0 = time.perf_counter()
+        run_ilc_batch(robot, ref, surface, law, seeds=list(range(b)), trials=trials, duration=duration)
+        rates[b] = b * trials / (time.perf_counter() - t0)
+    return rates
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", default="benchmarks/results.json", help="where to write the JSON table")
+    parser.add_argument("--quick", action="store_true", help="shorter runs (a rough table in seconds)")
+    args = parser.parse_args()
+    if kernel.kernel_status() != "compiled":
+        print(f"warning: {kernel.kernel_status()}; only the numpy engine is measured", file=sys.stderr)
+    duration = 2.0 if args.quick else 20.0
+    report: dict[str, object] = {
+        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
+                    "cores": os.cpu_count(), "pinocchio": pin.__version__, "kernel": kernel.kernel_status()},
+        "robots": {},
+    }
+    print(f"{'robot':<9} {'DOF':>3} {'stage, compiled':>16} {'stage, numpy':>13} {'bare pin (Py)':>14} "
+          f"{'bare pin (C++)':>15} {'ratio':>6} {'numpy ratio':>11} {'20 s trial':>10}")
+    for name in ("two_link", "ur5", "panda"):
+        robot, *_ = experiment_for(name)
+        q = robot.neutral() + 0.1
+        v = np.full(robot.nv, 0.3)
+        py_call = bare_python_call(robot, q, v)
+        cpp_call = bare_cpp_call(robot, q, v) if kernel.kernel_status() == "compiled" else float("nan")
+        compiled = stage_cost(name, "compiled", duration) if kernel.kernel_status() == "compiled" else float("nan")
+        numpy_stage = stage_cost(name, "python", min(duration, 2.0))
+        trial = one_trial_time(name) if not args.quick else compiled * 4 * 20000
+        entry = {
+            "dof": robot.nv, "stage_compiled_us": compiled * 1e6, "stage_numpy_us": numpy_stage * 1e6,
+            "bare_pinocchio_python_us": py_call * 1e6, "bare_pinocchio_cpp_us": cpp_call * 1e6,
+            "ratio": compiled / py_call, "ratio_vs_cpp": compiled / cpp_call, "ratio_numpy": numpy_stage / py_call,
+            "trial_20s_s": trial,
+        }
+        report["robots"][name] = entry
+        print(f"{name:<9} {robot.nv:>3} {compiled * 1e6:>13.2f} µs {numpy_stage * 1e6:>10.1f} µs "
+              f"{py_call * 1e6:>11.2f} µs {cpp_call * 1e6:>12.2f} µs {entry['ratio']:>6.2f} "
+              f"{entry['ratio_numpy']:>11.1f} {trial:>8.3f} s")
+    sim = paper_simulation_time()
+    wall = paper_wall_time() if not args.quick else float("nan")
+    peak, base, traced = peak_memory_mib()
+    rates = batch_rates([1, 2, 4, 8], trials=2 if args.quick else 5, duration=10.0 if not args.quick else 9.0)
+    report["paper"] = {"cli_wall_s": wall, "simulation_s": sim, "peak_rss_mib": peak, "import_rss_mib": base,
+                       "traced_peak_mib": traced}
+    report["batch_trials_per_s"] = {str(k): v for k, v in rates.items()}
+    print(f"\npdtilc paper (both cases, 20 trials of 20 s, figures and report): {wall:.2f} s wall; "
+          f"the 20 trials alone: {sim:.2f} s")
+    print(f"peak memory of a 10-trial paper run: {peak:.0f} MiB resident ({base:.0f} MiB after the imports alone); "
+          f"allocations traced during the run peak at {traced:.1f} MiB")
+    print("batched Monte Carlo (paper setup): " + ", ".join(f"B={k}: {v:.1f} trials/s" for k, v in rates.items()))
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
