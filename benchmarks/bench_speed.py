@@ -87,8 +87,11 @@ def paper_wall_time() -> float:
     """Wall time of `pdtilc paper --no-sensitivity` (both cases, 20 trials of 20 s, figures, report)."""
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "pdtilc_pin.cli", "paper", "--no-sensitivity", "--out", out],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [sys.executable, "-m", "pdtilc_pin.cli", "paper", "--no-sensitivity", "--out", out],
+            check=True,
+            capture_output=True,
+        )
         return time.perf_counter() - t0
 
 
@@ -144,12 +147,19 @@ def main() -> int:
         print(f"warning: {kernel.kernel_status()}; only the numpy engine is measured", file=sys.stderr)
     duration = 2.0 if args.quick else 20.0
     report: dict[str, object] = {
-        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
-                    "cores": os.cpu_count(), "pinocchio": pin.__version__, "kernel": kernel.kernel_status()},
+        "machine": {
+            "python": platform.python_version(),
+            "cpu": platform.processor() or platform.machine(),
+            "cores": os.cpu_count(),
+            "pinocchio": pin.__version__,
+            "kernel": kernel.kernel_status(),
+        },
         "robots": {},
     }
-    print(f"{'robot':<9} {'DOF':>3} {'stage, compiled':>16} {'stage, numpy':>13} {'bare pin (Py)':>14} "
-          f"{'bare pin (C++)':>15} {'ratio':>6} {'numpy ratio':>11} {'20 s trial':>10}")
+    print(
+        f"{'robot':<9} {'DOF':>3} {'stage, compiled':>16} {'stage, numpy':>13} {'bare pin (Py)':>14} "
+        f"{'bare pin (C++)':>15} {'ratio':>6} {'numpy ratio':>11} {'20 s trial':>10}"
+    )
     for name in ("two_link", "ur5", "panda"):
         robot, *_ = experiment_for(name)
         q = robot.neutral() + 0.1
@@ -160,26 +170,42 @@ def main() -> int:
         numpy_stage = stage_cost(name, "python", min(duration, 2.0))
         trial = one_trial_time(name) if not args.quick else compiled * 4 * 20000
         entry = {
-            "dof": robot.nv, "stage_compiled_us": compiled * 1e6, "stage_numpy_us": numpy_stage * 1e6,
-            "bare_pinocchio_python_us": py_call * 1e6, "bare_pinocchio_cpp_us": cpp_call * 1e6,
-            "ratio": compiled / py_call, "ratio_vs_cpp": compiled / cpp_call, "ratio_numpy": numpy_stage / py_call,
+            "dof": robot.nv,
+            "stage_compiled_us": compiled * 1e6,
+            "stage_numpy_us": numpy_stage * 1e6,
+            "bare_pinocchio_python_us": py_call * 1e6,
+            "bare_pinocchio_cpp_us": cpp_call * 1e6,
+            "ratio": compiled / py_call,
+            "ratio_vs_cpp": compiled / cpp_call,
+            "ratio_numpy": numpy_stage / py_call,
             "trial_20s_s": trial,
         }
         report["robots"][name] = entry
-        print(f"{name:<9} {robot.nv:>3} {compiled * 1e6:>13.2f} µs {numpy_stage * 1e6:>10.1f} µs "
-              f"{py_call * 1e6:>11.2f} µs {cpp_call * 1e6:>12.2f} µs {entry['ratio']:>6.2f} "
-              f"{entry['ratio_numpy']:>11.1f} {trial:>8.3f} s")
+        print(
+            f"{name:<9} {robot.nv:>3} {compiled * 1e6:>13.2f} µs {numpy_stage * 1e6:>10.1f} µs "
+            f"{py_call * 1e6:>11.2f} µs {cpp_call * 1e6:>12.2f} µs {entry['ratio']:>6.2f} "
+            f"{entry['ratio_numpy']:>11.1f} {trial:>8.3f} s"
+        )
     sim = paper_simulation_time()
     wall = paper_wall_time() if not args.quick else float("nan")
     peak, base, traced = peak_memory_mib()
     rates = batch_rates([1, 2, 4, 8], trials=2 if args.quick else 5, duration=10.0 if not args.quick else 9.0)
-    report["paper"] = {"cli_wall_s": wall, "simulation_s": sim, "peak_rss_mib": peak, "import_rss_mib": base,
-                       "traced_peak_mib": traced}
+    report["paper"] = {
+        "cli_wall_s": wall,
+        "simulation_s": sim,
+        "peak_rss_mib": peak,
+        "import_rss_mib": base,
+        "traced_peak_mib": traced,
+    }
     report["batch_trials_per_s"] = {str(k): v for k, v in rates.items()}
-    print(f"\npdtilc paper (both cases, 20 trials of 20 s, figures and report): {wall:.2f} s wall; "
-          f"the 20 trials alone: {sim:.2f} s")
-    print(f"peak memory of a 10-trial paper run: {peak:.0f} MiB resident ({base:.0f} MiB after the imports alone); "
-          f"allocations traced during the run peak at {traced:.1f} MiB")
+    print(
+        f"\npdtilc paper (both cases, 20 trials of 20 s, figures and report): {wall:.2f} s wall; "
+        f"the 20 trials alone: {sim:.2f} s"
+    )
+    print(
+        f"peak memory of a 10-trial paper run: {peak:.0f} MiB resident ({base:.0f} MiB after the imports alone); "
+        f"allocations traced during the run peak at {traced:.1f} MiB"
+    )
     print("batched Monte Carlo (paper setup): " + ", ".join(f"B={k}: {v:.1f} trials/s" for k, v in rates.items()))
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(report, indent=2) + "\n")

@@ -24,5 +24,12 @@ def test_batch_equals_independent_runs():
 def test_batch_needs_seeds():
     robot = p.load_robot("two_link")
     with pytest.raises(p.ParameterError, match="at least one run"):
-        run_ilc_batch(robot, p.SinusoidReference.paper(), p.PredefinedTimeSurface.paper(Ts=1.0),
-                      p.PDTypeILC.paper(), seeds=[], trials=1, duration=2.0)
+        run_ilc_batch(
+            robot,
+            p.SinusoidReference.paper(),
+            p.PredefinedTimeSurface.paper(Ts=1.0),
+            p.PDTypeILC.paper(),
+            seeds=[],
+            trials=1,
+            duration=2.0,
+        )

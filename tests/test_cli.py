@@ -14,7 +14,7 @@ from pdtilc_pin.cli import main
 @pytest.fixture(scope="module")
 def paper_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    code = main(["paper", "--trials", "3", "--duration", "10", "--out", str(out)])
+    code = main(["paper", "--trials", "3", "--duration", "10", "--out", str(out), "--html"])
     assert code == 0
     return out
 
@@ -29,6 +29,7 @@ def test_paper_writes_results_figures_and_report(paper_out):
         "case1_tracking.png",
         "case1_control_trial3.png",
         "case2_tracking_trial3.png",
+        "trials.html",
     ):
         assert (paper_out / name).is_file(), name
     doc = json.loads((paper_out / "case1" / "metrics.json").read_text())
@@ -89,10 +90,11 @@ def test_run_with_a_config_naming_only_the_robot(tmp_path, capsys):
     config = tmp_path / "ur5.toml"
     config.write_text('[robot]\nsource = "ur5"\n')
     out = tmp_path / "out"
-    assert main(["run", str(config), "--trials", "2", "--duration", "3", "--out", str(out)]) == 0
+    assert main(["run", str(config), "--trials", "2", "--duration", "3", "--out", str(out), "--html"]) == 0
     text = capsys.readouterr().out
     assert "gains derived from M(q)" in text and "max ρ((I − M⁻¹·H2)⁻¹) = 0.02" in text
     assert (out / "REPORT.md").is_file() and (out / "mae_vs_trial.png").is_file()
+    assert (out / "trials.html").stat().st_size > 1_000_000  # UR5 meshes embedded
 
 
 def test_run_shipped_config_by_name(tmp_path):

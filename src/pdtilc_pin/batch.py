@@ -46,8 +46,18 @@ def run_ilc_batch(
 
     def one(seed: int) -> ILCResult:
         own = replace(robot, data=robot.model.createData())
-        return run_ilc(own, reference, surface, law, trials=trials, duration=duration, dt=dt, seed=seed,
-                       disturbance=disturbance, engine=engine)
+        return run_ilc(
+            own,
+            reference,
+            surface,
+            law,
+            trials=trials,
+            duration=duration,
+            dt=dt,
+            seed=seed,
+            disturbance=disturbance,
+            engine=engine,
+        )
 
     with ThreadPoolExecutor(max_workers=workers) as pool:
         return list(pool.map(one, seeds))

@@ -175,6 +175,33 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _view(args: argparse.Namespace) -> int:
+    from .visualize import export_html, load_results, view_live
+
+    results = load_results(args.results)
+    if args.html:
+        path = export_html(results, args.html, trials=args.trial, speed=args.speed)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): open it in a browser, use Animations → play/time")
+        return 0
+    frames = view_live(
+        results,
+        trials=args.trial,
+        speed=args.speed,
+        fps=args.fps,
+        print_fn=lambda line: print(line, end="" if line.startswith("\r") else "\n", flush=True),
+    )
+    print(f"\nplayed {frames} frames.")
+    if args.hold is None:
+        print("The server stays up until Ctrl-C.")
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            return 0
+    time.sleep(args.hold)
+    return 0
+
+
 def _robots(args: argparse.Namespace) -> int:
     from .robot import available_robots, load_robot
 
@@ -212,6 +239,15 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="override output.dir")
     c.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
     c.set_defaults(func=_run)
+
+    v = sub.add_parser("view", help="play saved trials in Meshcat (browser), or write them as one HTML page")
+    v.add_argument("results", help="a folder written by `pdtilc paper` or `pdtilc run` (or one saved run)")
+    v.add_argument("--trial", type=int, action="append", help="play only this trial (repeatable)")
+    v.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second (default 1)")
+    v.add_argument("--fps", type=float, default=30.0, help="frames per second sent to the viewer")
+    v.add_argument("--html", help="write a standalone HTML page to this file instead of serving")
+    v.add_argument("--hold", type=float, help="seconds to keep serving after playing (default: until Ctrl-C)")
+    v.set_defaults(func=_view)
 
     r = sub.add_parser("robots", help="list the robots that load, with DOF and mass")
     r.set_defaults(func=_robots)

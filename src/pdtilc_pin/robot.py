@@ -8,6 +8,7 @@ B = M⁻¹(q).
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -306,7 +307,22 @@ def _resolve_source(
         )
     if not path.is_file():
         raise RobotFileNotFoundError(f"URDF file not found: {str(path)!r} (resolved to {path.resolve()})")
-    return path.stem, _read(path), path, (path.resolve().parent,), ()
+    return path.stem, _read(path), path, _package_dirs_for(path), ()
+
+
+def _package_dirs_for(path: Path) -> tuple[Path, ...]:
+    """Folders that ``package://NAME/...`` in a URDF file may resolve against.
+
+    The file's folder and its ancestors (a package is usually two or three levels up),
+    ROS_PACKAGE_PATH, and the installed example-robot-data share folder.
+    """
+    resolved = path.resolve()
+    dirs = [resolved.parent, *list(resolved.parents)[1:4]]
+    dirs += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    erd = example_robot_data_dir()
+    if erd is not None:
+        dirs.append(erd.parent)
+    return tuple(dict.fromkeys(dirs))
 
 
 def _read(path: Path) -> str:

@@ -1,0 +1,562 @@
+"""Meshcat views of learning trials: live in a browser, or as one standalone HTML page.
+
+The scene under ``/meshcat/pdtilc``:
+
+- ``robot``: the arm following its trial (its URDF visuals, meshes resolved);
+- ``ghost``: a translucent copy on the reference q_d(t) = q(t) − e(t);
+- ``paths``: the end-effector path of every trial, one colour per trial;
+- ``labels``: one text panel per trial (case, trial number, mean |e| after Ts),
+  visible while that trial plays;
+- ``gauge``: a bar whose height is log10 of the current max |e| (1e-7 … 1 rad).
+
+Every function takes the viewer as an argument (anything with meshcat's
+``Visualizer`` interface: ``viewer[path].set_object / set_transform / set_property``
+and ``viewer.set_animation``), so tests run with a fake viewer and no server.
+:func:`export_html` records the scene with :class:`SceneRecorder`, a stand-in for
+meshcat's server, and writes what ``meshcat-server`` would serve, animation included.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import meshcat
+import meshcat.animation as mca
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+import umsgpack
+
+from .exceptions import ParameterError, ResultFormatError, RobotLoadError
+from .results import ILCResult
+from .robot import Robot, available_robots, load_robot
+
+__all__ = [
+    "SceneRecorder",
+    "TrialScene",
+    "build_animation",
+    "export_html",
+    "load_results",
+    "play_trials",
+    "robot_for_result",
+]
+
+ROOT = "pdtilc"
+GAUGE_DECADES = (-7.0, 0.0)  # log10 |e| shown by the gauge, bottom to top [rad]
+_CYLINDER_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])  # three.js y → z
+
+
+@dataclass(frozen=True)
+class GeometryItem:
+    """One visual geometry, fixed to a joint frame."""
+
+    name: str
+    joint: int
+    local: np.ndarray  # joint frame → geometry frame (with mesh scale and the cylinder axis fix)
+    geometry: object
+    color: tuple[float, float, float, float]
+
+
+def _mesh_geometry(path: str) -> object | None:
+    suffix = Path(path).suffix.lower()
+    loaders = {".dae": mg.DaeMeshGeometry, ".stl": mg.StlMeshGeometry, ".obj": mg.ObjMeshGeometry}
+    return loaders[suffix].from_file(path) if suffix in loaders else None
+
+
+def robot_geometry(robot: Robot, kind: str = "visual") -> list[GeometryItem]:
+    """Meshcat geometries of the robot's URDF ``visual`` or ``collision`` elements."""
+    gtype = pin.GeometryType.VISUAL if kind == "visual" else pin.GeometryType.COLLISION
+    try:
+        model = pin.buildGeomFromUrdfString(
+            robot.model, robot.urdf_xml, gtype, package_dirs=[str(d) for d in robot.package_dirs]
+        )
+    except (RuntimeError, ValueError) as err:
+        raise RobotLoadError(f"cannot build the {kind} geometry of {robot.name!r}: {err}") from err
+    items = []
+    for obj in model.geometryObjects:
+        geom = obj.geometry
+        local = np.array(obj.placement.homogeneous)
+        shape = None
+        if obj.meshPath and Path(obj.meshPath).suffix.lower() in (".dae", ".stl", ".obj"):
+            shape = _mesh_geometry(obj.meshPath)
+            local = local @ np.diag([*np.asarray(obj.meshScale, dtype=float), 1.0])
+        elif type(geom).__name__ == "Box":
+            shape = mg.Box(list(2.0 * np.asarray(geom.halfSide, dtype=float)))
+        elif type(geom).__name__ == "Cylinder":
+            shape = mg.Cylinder(2.0 * geom.halfLength, geom.radius)
+            local = local @ _CYLINDER_TO_Z
+        elif type(geom).__name__ == "Sphere":
+            shape = mg.Sphere(geom.radius)
+        if shape is None:
+            continue
+        color = tuple(float(c) for c in obj.meshColor)
+        items.append(GeometryItem(obj.name, int(obj.parentJoint), local, shape, color))  # type: ignore[arg-type]
+    return items
+
+
+def _rgb_int(rgb: Sequence[float]) -> int:
+    r, g, b = (int(round(255 * max(0.0, min(1.0, c)))) for c in rgb[:3])
+    return r * 256**2 + g * 256 + b
+
+
+def _text_png(lines: Sequence[str], width: int = 1024, height: int = 128) -> bytes:
+    """Dark text on a light panel, the font sized so that the longest line fits."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.new("RGBA", (width, height), (255, 255, 255, 225))
+    draw = ImageDraw.Draw(image)
+
+    def font_of(size: int) -> object:
+        try:
+            return ImageFont.load_default(size=size)
+        except TypeError:  # Pillow < 10.1 has no scalable default font
+            return ImageFont.load_default()
+
+    size = int(height / (1.15 * len(lines) + 0.3))
+    while size > 8 and max(draw.textlength(line, font=font_of(size)) for line in lines) > width - 24:
+        size -= 2
+    font = font_of(size)
+    top = (height - 1.15 * size * len(lines)) / 2
+    for i, line in enumerate(lines):
+        draw.text((12, top + i * size * 1.15), line, fill=(20, 20, 20, 255), font=font)
+    buffer = io.BytesIO()
+    image.save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def _text_panel(lines: Sequence[str], width_m: float) -> tuple[mg.Box, mg.Material]:
+    png = _text_png(lines)
+    texture = mg.ImageTexture(image=mg.PngImage(png))
+    # Opaque: a transparent panel shows its mirrored back face through the front.
+    material = mg.MeshBasicMaterial(map=texture)
+    return mg.Box([width_m, 0.002, width_m * 128 / 1024]), material
+
+
+class TrialScene:
+    """The robot, its ghost, the gauge and the camera, loaded into a viewer.
+
+    Joint frames are nodes ``<root>/robot/j<i>`` (and ``<root>/ghost/j<i>``) whose
+    transforms are the joint placements oMi from Pinocchio's forward kinematics; each
+    geometry is a child with its fixed local placement.
+    """
+
+    def __init__(self, robot: Robot, viewer: object, *, root: str = ROOT, ghost_kind: str = "collision") -> None:
+        self.robot = robot
+        self.viewer = viewer
+        self.root = root
+        self.data = robot.model.createData()
+        self.items = robot_geometry(robot, "visual")
+        ghost = robot_geometry(robot, ghost_kind) if ghost_kind != "visual" else self.items
+        self.ghost_items = ghost or self.items
+        self.reach = self._reach()
+
+    def _reach(self) -> float:
+        """A length scale of the arm [m]: the distance from the base to the farthest joint at neutral."""
+        pin.forwardKinematics(self.robot.model, self.data, self.robot.neutral())
+        far = max((np.linalg.norm(self.data.oMi[i].translation) for i in range(self.robot.model.njoints)), default=1.0)
+        tip = np.linalg.norm(self.robot.frame_placement(self.robot.neutral(), self.robot.end_effector_frame())[:3, 3])
+        return float(max(far, tip, 0.3))
+
+    def node(self, group: str, joint: int) -> str:
+        """Viewer path of a joint frame node."""
+        return f"{self.root}/{group}/j{joint}"
+
+    def load(self) -> None:
+        """Send every object once: robot, ghost, gauge, camera and background."""
+        for group, items, ghost in (("robot", self.items, False), ("ghost", self.ghost_items, True)):
+            for k, item in enumerate(items):
+                path = f"{self.node(group, item.joint)}/{k}_{item.name}"
+                if ghost:
+                    material = mg.MeshPhongMaterial(color=0x6FA8DC, transparent=True, opacity=0.3)
+                else:
+                    material = mg.MeshPhongMaterial(color=_rgb_int(item.color))
+                self.viewer[path].set_object(item.geometry, material)
+                self.viewer[path].set_transform(item.local)
+        r = self.reach
+        gauge = self.viewer[f"{self.root}/gauge"]
+        gauge.set_transform(_translation([-1.1 * r, 0.0, -0.2 * r]))
+        gauge["frame"].set_object(
+            mg.Box([0.04 * r, 0.04 * r, r]), mg.MeshBasicMaterial(color=0xCCCCCC, opacity=0.35, transparent=True)
+        )
+        gauge["frame"].set_transform(_translation([0.0, 0.0, 0.5 * r]))
+        bar = gauge["bar"]
+        bar["shape"].set_object(mg.Box([0.03 * r, 0.03 * r, r]), mg.MeshBasicMaterial(color=0xD62728))
+        bar["shape"].set_transform(_translation([0.0, 0.0, 0.5 * r]))
+        lo, hi = GAUGE_DECADES
+        panel, material = _text_panel(["max |e|, log scale:", f"top 1e{hi:.0f} rad, bottom 1e{lo:.0f} rad"], 0.9 * r)
+        gauge["legend"].set_object(panel, material)
+        gauge["legend"].set_transform(_translation([0.0, 0.0, 1.1 * r]))
+        self.viewer["/Background"].set_property("top_color", [0.95, 0.95, 0.97])
+        self.viewer["/Background"].set_property("bottom_color", [0.75, 0.78, 0.82])
+        # Look at the arm from −y (the paper's arm moves in the x–z plane); meshcat's camera
+        # position is given in its y-up frame: (x, z, −y).
+        self.viewer["/Cameras/default"].set_transform(_translation([0.3 * r, 0.0, 0.3 * r]))
+        self.viewer["/Cameras/default/rotated/<object>"].set_property("position", [0.5 * r, 0.6 * r, 2.1 * r])
+
+    def joint_transforms(self, q: np.ndarray) -> list[np.ndarray]:
+        """OMi for every joint i (0 = universe) at configuration q, from Pinocchio's FK."""
+        pin.forwardKinematics(self.robot.model, self.data, np.asarray(q, dtype=float))
+        return [np.array(self.data.oMi[i].homogeneous) for i in range(self.robot.model.njoints)]
+
+    def joints_with_geometry(self, group: str) -> list[int]:
+        """Joints that carry at least one geometry of ``group``."""
+        items = self.items if group == "robot" else self.ghost_items
+        return sorted({item.joint for item in items})
+
+    def show(self, q: np.ndarray, q_ref: np.ndarray | None = None) -> None:
+        """Place the robot at q and the ghost at q_ref."""
+        for group, config in (("robot", q), ("ghost", q_ref)):
+            if config is None:
+                continue
+            transforms = self.joint_transforms(config)
+            for j in self.joints_with_geometry(group):
+                self.viewer[self.node(group, j)].set_transform(transforms[j])
+
+    def set_gauge(self, max_error: float) -> None:
+        """Set the gauge bar to log10 of max |e|."""
+        self.viewer[f"{self.root}/gauge/bar"].set_transform(np.diag([1.0, 1.0, gauge_fraction(max_error), 1.0]))
+
+    def end_effector_path(self, q: np.ndarray) -> np.ndarray:
+        """3 × N end-effector positions [m] along the configurations q (N × n)."""
+        frame = self.robot.end_effector_frame()
+        names = self.robot.frame_names()
+        fid = len(names) - 1 - names[::-1].index(frame)
+        out = np.empty((3, len(q)))
+        for i, qi in enumerate(q):
+            pin.framesForwardKinematics(self.robot.model, self.data, qi)
+            out[:, i] = self.data.oMf[fid].translation
+        return out
+
+
+def gauge_fraction(max_error: float) -> float:
+    """Height of the gauge bar in [0.01, 1] for an error [rad] (log scale over GAUGE_DECADES)."""
+    lo, hi = GAUGE_DECADES
+    value = (math.log10(max(max_error, 1e-300)) - lo) / (hi - lo)
+    return float(min(1.0, max(0.01, value)))
+
+
+def _translation(xyz: Sequence[float]) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, 3] = xyz
+    return out
+
+
+def _trial_color(k: int, total: int) -> int:
+    import matplotlib
+
+    rgba = matplotlib.colormaps["viridis"](0.0 if total <= 1 else k / (total - 1))
+    return _rgb_int(rgba)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One trial on the animation timeline."""
+
+    label: str
+    run: str
+    trial: int
+    result: ILCResult
+    samples: np.ndarray  # sample indices shown, one per animation frame
+
+
+def timeline(results: Mapping[str, ILCResult], trials: Sequence[int] | None, fps: float, speed: float) -> list[Segment]:
+    """The trials to play, in order, with the samples shown at ``fps`` frames per second of play."""
+    if not fps > 0 or not speed > 0:
+        raise ParameterError(f"fps and speed must be > 0, got fps={fps!r}, speed={speed!r}")
+    segments = []
+    for run, result in results.items():
+        if len(result) == 0:
+            continue
+        chosen = list(range(1, len(result) + 1)) if trials is None else list(trials)
+        for k in chosen:
+            if not 1 <= k <= len(result):
+                raise ParameterError(f"trial {k} does not exist in {run!r}: it has trials 1..{len(result)}")
+            t = result.trials[k - 1].t
+            dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+            step = max(1, int(round(speed / (fps * dt))))
+            samples = np.arange(0, len(t), step)
+            if samples[-1] != len(t) - 1:
+                samples = np.append(samples, len(t) - 1)
+            prefix = f"{run} · " if len(results) > 1 else ""
+            mae = max(result.metrics[k - 1].mae_after_ts)
+            segments.append(
+                Segment(f"{prefix}trial {k}/{len(result)} · mean |e| after Ts {mae:.1e} rad", run, k, result, samples)
+            )
+    if not segments:
+        raise ParameterError("nothing to play: the results hold no trial")
+    return segments
+
+
+def _draw_static(scene: TrialScene, segments: Sequence[Segment]) -> None:
+    """End-effector paths (one colour per trial) and the per-trial labels."""
+    r = scene.reach
+    for idx, seg in enumerate(segments):
+        trial = seg.result.trials[seg.trial - 1]
+        pts = scene.end_effector_path(trial.q[seg.samples])
+        material = mg.LineBasicMaterial(color=_trial_color(idx, len(segments)), linewidth=2)
+        scene.viewer[f"{scene.root}/paths/{idx}"].set_object(mg.Line(mg.PointsGeometry(pts), material))
+        panel, text = _text_panel([seg.label], 1.6 * r)
+        label = scene.viewer[f"{scene.root}/labels/{idx}"]
+        label.set_object(panel, text)
+        label.set_transform(_translation([0.3 * r, 0.0, 1.45 * r]))
+        label.set_property("visible", idx == 0)
+
+
+def _clip(frames: list[int], tracks: dict[str, tuple[str, list[object]]], fps: float) -> mca.AnimationClip:
+    return mca.AnimationClip(
+        tracks={
+            name: mca.AnimationTrack(name, jstype, list(frames), values) for name, (jstype, values) in tracks.items()
+        },
+        fps=fps,
+    )
+
+
+def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) -> mca.Animation:
+    """A meshcat animation of every segment in turn: robot, ghost, label visibility, gauge."""
+    animation = mca.Animation(default_framerate=fps)
+    frames: list[int] = []
+    poses: dict[str, list[np.ndarray]] = {}
+    gauge: list[list[float]] = []
+    frame = 0
+    starts = []
+    for seg in segments:
+        trial = seg.result.trials[seg.trial - 1]
+        starts.append(frame)
+        for i in seg.samples:
+            for group, config in (("robot", trial.q[i]), ("ghost", trial.q[i] - trial.e[i])):
+                transforms = scene.joint_transforms(config)
+                for j in scene.joints_with_geometry(group):
+                    poses.setdefault(scene.node(group, j), []).append(transforms[j])
+            gauge.append([1.0, 1.0, gauge_fraction(float(np.max(np.abs(trial.e[i]))))])
+            frames.append(frame)
+            frame += 1
+    root = scene.viewer[scene.root].path if hasattr(scene.viewer[scene.root], "path") else None
+    for path, mats in poses.items():
+        animation.clips[_path_of(scene.viewer, path)] = _clip(
+            frames,
+            {
+                "position": ("vector3", [list(m[:3, 3]) for m in mats]),
+                "quaternion": ("quaternion", [mca.js_quaternion(m) for m in mats]),
+            },
+            fps,
+        )
+    animation.clips[_path_of(scene.viewer, f"{scene.root}/gauge/bar")] = _clip(
+        frames, {"scale": ("vector3", gauge)}, fps
+    )
+    for idx, start in enumerate(starts):
+        end = starts[idx + 1] if idx + 1 < len(starts) else frame
+        keys = sorted({0, start, end})
+        values = [(k >= start and k < end) for k in keys]
+        animation.clips[_path_of(scene.viewer, f"{scene.root}/labels/{idx}")] = _clip(
+            keys, {"visible": ("boolean", values)}, fps
+        )
+    del root
+    return animation
+
+
+def _path_of(viewer: object, path: str) -> object:
+    node = viewer[path]
+    return getattr(node, "path", path)
+
+
+def play_trials(
+    scene: TrialScene,
+    segments: Sequence[Segment],
+    *,
+    fps: float,
+    sleep: Callable[[float], None] = time.sleep,
+    on_frame: Callable[[Segment, float, float], None] | None = None,
+) -> int:
+    """Stream the segments frame by frame to a live viewer; returns the number of frames sent."""
+    sent = 0
+    for idx, seg in enumerate(segments):
+        for other in range(len(segments)):
+            scene.viewer[f"{scene.root}/labels/{other}"].set_property("visible", other == idx)
+        trial = seg.result.trials[seg.trial - 1]
+        for i in seg.samples:
+            start = time.perf_counter()
+            scene.show(trial.q[i], trial.q[i] - trial.e[i])
+            err = float(np.max(np.abs(trial.e[i])))
+            scene.set_gauge(err)
+            if on_frame is not None:
+                on_frame(seg, float(trial.t[i]), err)
+            sent += 1
+            sleep(max(0.0, 1.0 / fps - (time.perf_counter() - start)))
+    return sent
+
+
+class SceneRecorder:
+    """A stand-in for meshcat's server window: keeps the scene tree, writes it as one HTML page.
+
+    Pass it as ``meshcat.Visualizer(window=SceneRecorder())``; the HTML is what
+    ``meshcat-server`` returns for ``get_scene``, so it opens offline with the viewer's
+    own controls (the animation's play, pause and time slider included).
+    """
+
+    def __init__(self) -> None:
+        self.nodes: dict[str, dict[str, object]] = {}
+        self.commands: list[dict[str, object]] = []
+
+    def send(self, command: object) -> None:
+        """Record one meshcat command (same lowering as the ZMQ window)."""
+        data = command.lower()
+        self.commands.append(data)
+        kind, path = data["type"], data["path"]
+        packed = umsgpack.packb(data)
+        if kind == "delete":
+            for key in [k for k in self.nodes if k == path or k.startswith(path + "/")]:
+                del self.nodes[key]
+            return
+        node = self.nodes.setdefault(path, {"object": None, "transform": None, "properties": [], "animation": None})
+        if kind == "set_object":
+            node["object"], node["properties"] = packed, []
+        elif kind == "set_transform":
+            node["transform"] = packed
+        elif kind == "set_property":
+            node["properties"].append(packed)  # type: ignore[union-attr]
+        elif kind == "set_animation":
+            node["animation"] = packed
+
+    def static_html(self, title: str = "pdtilc trials") -> str:
+        """The recorded scene as a standalone HTML page (viewer JavaScript inlined)."""
+        js = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
+        blobs = []
+        for path in sorted(self.nodes, key=lambda p: (p.count("/"), p)):
+            node = self.nodes[path]
+            for key in ("object", "properties", "transform", "animation"):
+                value = node[key]
+                for blob in value if isinstance(value, list) else [value]:
+                    if blob is not None:
+                        blobs.append(base64.b64encode(blob).decode("ascii"))  # type: ignore[arg-type]
+        commands = ",\n".join(f'"{b}"' for b in blobs)
+        return f"""<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{title}</title>
+<style>body {{ margin: 0; }} #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script>
+{js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var commands = [
+{commands}
+];
+for (const c of commands) {{
+  const bytes = Uint8Array.from(atob(c), ch => ch.charCodeAt(0));
+  viewer.handle_command_bytearray(bytes);
+}}
+</script>
+</body>
+</html>
+"""
+
+    def get_scene(self) -> str:
+        """Same as :meth:`static_html` (meshcat's name for it)."""
+        return self.static_html()
+
+
+def robot_for_result(result: ILCResult) -> Robot:
+    """Reload the robot a saved result was computed on (its URDF file, or its name)."""
+    meta = result.meta
+    locked = meta.get("locked_joints") or {}
+    path = meta.get("urdf_path")
+    name = meta.get("robot")
+    # A named robot reloads by name (its package:// meshes resolve); otherwise by its file.
+    source = name if name in available_robots() else (path if path and Path(path).is_file() else name)
+    if not source:
+        raise ResultFormatError("the saved result does not say which robot it ran on (meta.robot)")
+    robot = load_robot(source, locked_joints=locked)
+    if robot.joint_names != meta.get("joint_names", robot.joint_names):
+        raise ResultFormatError(
+            f"robot {source!r} now has joints {robot.joint_names}; the result was computed "
+            f"with {meta.get('joint_names')}"
+        )
+    return robot
+
+
+def load_results(folder: str | Path) -> dict[str, ILCResult]:
+    """Saved results in a folder: the folder itself, or its sub-folders (``case1``, ``run``, ...)."""
+    folder = Path(folder)
+    if (folder / "metrics.json").is_file():
+        return {folder.name: ILCResult.load(folder)}
+    found = (
+        {sub.name: ILCResult.load(sub) for sub in sorted(folder.iterdir()) if (sub / "metrics.json").is_file()}
+        if folder.is_dir()
+        else {}
+    )
+    if not found:
+        raise ResultFormatError(f"no saved result in {str(folder)!r}: expected metrics.json there or in a sub-folder")
+    return {(_pretty(name)): result for name, result in found.items()}
+
+
+def _pretty(name: str) -> str:
+    return f"Case {name[4:]}" if name.startswith("case") and name[4:].isdigit() else name
+
+
+def export_html(
+    results: Mapping[str, ILCResult] | ILCResult,
+    path: str | Path,
+    *,
+    robot: Robot | None = None,
+    trials: Sequence[int] | None = None,
+    fps: float = 20.0,
+    speed: float = 2.0,
+) -> Path:
+    """Write one standalone HTML page that plays the trials (play, pause and time slider).
+
+    Args:
+        trials: 1-based trials to include (default: all).
+        fps: animation frames per second of playback.
+        speed: simulated seconds per second of playback.
+
+    """
+    runs = {"run": results} if isinstance(results, ILCResult) else dict(results)
+    first = next(iter(runs.values()))
+    robot = robot or robot_for_result(first)
+    recorder = SceneRecorder()
+    viewer = meshcat.Visualizer(window=recorder)
+    scene = TrialScene(robot, viewer)
+    segments = timeline(runs, trials, fps, speed)
+    scene.load()
+    _draw_static(scene, segments)
+    first_trial = segments[0].result.trials[segments[0].trial - 1]
+    scene.show(first_trial.q[0], first_trial.q[0] - first_trial.e[0])
+    viewer.set_animation(build_animation(scene, segments, fps), play=True, repetitions=1)
+    path = Path(path)
+    path.write_text(recorder.static_html(f"pdtilc: {robot.name}"), encoding="utf-8")
+    return path
+
+
+def view_live(
+    results: Mapping[str, ILCResult],
+    *,
+    trials: Sequence[int] | None = None,
+    speed: float = 1.0,
+    fps: float = 30.0,
+    viewer: object | None = None,
+    print_fn: Callable[[str], None] = print,
+) -> int:
+    """Start (or use) a Meshcat server and stream the trials; returns the frames sent."""
+    first = next(iter(results.values()))
+    robot = robot_for_result(first)
+    if viewer is None:
+        viewer = meshcat.Visualizer()
+        print_fn(f"Meshcat is serving the trials at {viewer.url()}")
+    scene = TrialScene(robot, viewer)
+    segments = timeline(results, trials, fps, speed)
+    scene.load()
+    _draw_static(scene, segments)
+
+    def report(seg: Segment, t: float, err: float) -> None:
+        print_fn(f"\r{seg.label}  t = {t:6.2f} s  max |e| = {err:.2e} rad")
+
+    return play_trials(scene, segments, fps=fps, on_frame=report)

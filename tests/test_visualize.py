@@ -1,0 +1,227 @@
+"""Meshcat views with an injected fake viewer (no server), the HTML export, and a live smoke test."""
+
+from __future__ import annotations
+
+import base64
+import re
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import umsgpack
+
+import pdtilc_pin as p
+from pdtilc_pin.visualize import (
+    TrialScene,
+    build_animation,
+    export_html,
+    gauge_fraction,
+    load_results,
+    play_trials,
+    robot_for_result,
+    timeline,
+)
+
+
+class FakeNode:
+    def __init__(self, viewer: FakeViewer, path: str) -> None:
+        self.viewer, self.path = viewer, path
+
+    def __getitem__(self, sub: str) -> FakeNode:
+        return self.viewer[f"{self.path}/{sub}"]
+
+    def set_object(self, geometry, material=None):
+        self.viewer.objects[self.path] = (geometry, material)
+
+    def set_transform(self, matrix):
+        self.viewer.transforms.setdefault(self.path, []).append(np.array(matrix))
+
+    def set_property(self, key, value):
+        self.viewer.properties.setdefault(self.path, []).append((key, value))
+
+    def delete(self):
+        self.viewer.objects.pop(self.path, None)
+
+
+class FakeViewer:
+    """The part of meshcat.Visualizer the scene uses, recording every call."""
+
+    def __init__(self) -> None:
+        self.objects: dict[str, object] = {}
+        self.transforms: dict[str, list[np.ndarray]] = {}
+        self.properties: dict[str, list[tuple[str, object]]] = {}
+        self.animations: list[object] = []
+
+    def __getitem__(self, path: str) -> FakeNode:
+        return FakeNode(self, path.strip("/"))
+
+    def set_animation(self, animation, play=True, repetitions=1):
+        self.animations.append(animation)
+
+
+def _fk(robot: p.Robot, q: np.ndarray) -> list[np.ndarray]:
+    data = robot.model.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    return [np.array(data.oMi[i].homogeneous) for i in range(robot.model.njoints)]
+
+
+@pytest.fixture(scope="module")
+def short_run() -> p.ILCResult:
+    robot = p.load_robot("two_link")
+    return p.run_ilc(
+        robot,
+        p.SinusoidReference.paper(),
+        p.PredefinedTimeSurface.paper(Ts=0.5),
+        p.PDTypeILC.paper(),
+        trials=3,
+        duration=1.0,
+        seed=0,
+    )
+
+
+@pytest.mark.parametrize("name", ["two_link", "ur5", "panda"])
+def test_transforms_sent_equal_forward_kinematics(name):
+    robot = p.load_robot(name)
+    viewer = FakeViewer()
+    scene = TrialScene(robot, viewer)
+    scene.load()
+    rng = np.random.default_rng(1)
+    q, qd = rng.uniform(-1, 1, robot.nv), rng.uniform(-1, 1, robot.nv)
+    scene.show(q, qd)
+    fk_q, fk_qd = _fk(robot, q), _fk(robot, qd)
+    moved = scene.joints_with_geometry("robot")
+    assert len(moved) >= robot.nv  # every moving link carries geometry
+    for j in moved:
+        np.testing.assert_allclose(viewer.transforms[f"pdtilc/robot/j{j}"][-1], fk_q[j], atol=1e-12)
+    for j in scene.joints_with_geometry("ghost"):
+        np.testing.assert_allclose(viewer.transforms[f"pdtilc/ghost/j{j}"][-1], fk_qd[j], atol=1e-12)
+    # The robot shows its own geometry: every visual of the URDF became an object.
+    assert sum(path.startswith("pdtilc/robot/") for path in viewer.objects) == len(scene.items) > 0
+
+
+def test_two_link_shows_its_own_geometry():
+    scene = TrialScene(p.load_robot("two_link"), FakeViewer())
+    kinds = sorted(type(item.geometry).__name__ for item in scene.items)
+    assert kinds == ["Box", "Cylinder", "Cylinder", "Cylinder"]
+    # The cylinder of link 1 lies along the link (x), 1 m long, centred at 0.5 m.
+    rod = [i for i in scene.items if i.joint == 1 and abs(i.geometry.height - 1.0) < 1e-12][0]
+    np.testing.assert_allclose(rod.local[:3, 3], [0.5, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(rod.local[:3, :3] @ [0, 1, 0], [1, 0, 0], atol=1e-12)
+
+
+def test_every_trial_is_played_and_the_ghost_follows_the_reference(short_run):
+    robot = p.load_robot("two_link")
+    viewer = FakeViewer()
+    scene = TrialScene(robot, viewer)
+    scene.load()
+    segments = timeline({"run": short_run}, None, fps=50.0, speed=1.0)
+    assert [s.trial for s in segments] == [1, 2, 3]
+    seen = []
+    frames = play_trials(
+        scene, segments, fps=50.0, sleep=lambda s: None, on_frame=lambda seg, t, err: seen.append((seg.trial, t, err))
+    )
+    assert frames == sum(len(s.samples) for s in segments) == len(seen)
+    assert {k for k, _, _ in seen} == {1, 2, 3}
+    # Each trial plays from t = 0 to its end.
+    for k in (1, 2, 3):
+        times = [t for kk, t, _ in seen if kk == k]
+        assert times[0] == 0.0 and times[-1] == pytest.approx(1.0)
+    # The ghost was placed at q_d = q − e for every frame: compare the last frame's ghost with FK.
+    last = short_run.trials[-1]
+    ghost = _fk(robot, last.q[-1] - last.e[-1])
+    for j in scene.joints_with_geometry("ghost"):
+        np.testing.assert_allclose(viewer.transforms[f"pdtilc/ghost/j{j}"][-1], ghost[j], atol=1e-12)
+    qd = p.SinusoidReference.paper().position(1.0)
+    np.testing.assert_allclose(last.q[-1] - last.e[-1], qd, atol=1e-12)
+    # The error shown is the trial's max |e| at that sample.
+    np.testing.assert_allclose(seen[-1][2], np.abs(last.e[-1]).max())
+
+
+def test_animation_tracks_follow_forward_kinematics(short_run):
+    robot = p.load_robot("two_link")
+    viewer = FakeViewer()
+    scene = TrialScene(robot, viewer)
+    segments = timeline({"run": short_run}, [2], fps=20.0, speed=1.0)
+    animation = build_animation(scene, segments, fps=20.0)
+    clip = animation.clips["pdtilc/robot/j2"]
+    trial = short_run.trials[1]
+    frame = 7
+    sample = segments[0].samples[frame]
+    expected = _fk(robot, trial.q[sample])[2]
+    np.testing.assert_allclose(clip.tracks["position"].values[frame], expected[:3, 3], atol=1e-12)
+    quat = pin.Quaternion(expected[:3, :3])
+    np.testing.assert_allclose(
+        np.abs(np.dot(clip.tracks["quaternion"].values[frame], [quat.x, quat.y, quat.z, quat.w])), 1.0, atol=1e-12
+    )
+    gauge = animation.clips["pdtilc/gauge/bar"].tracks["scale"].values[frame]
+    assert gauge[2] == pytest.approx(gauge_fraction(float(np.abs(trial.e[sample]).max())))
+    assert len(clip.tracks["position"].frames) == len(segments[0].samples)
+
+
+def test_gauge_is_logarithmic():
+    assert gauge_fraction(1.0) == 1.0 and gauge_fraction(10.0) == 1.0
+    assert gauge_fraction(1e-7) == 0.01 and gauge_fraction(0.0) == 0.01
+    assert gauge_fraction(1e-3) == pytest.approx(4 / 7)
+
+
+def test_trial_selection_is_checked(short_run):
+    with pytest.raises(p.ParameterError, match=r"trial 9 does not exist in 'run': it has trials 1\.\.3"):
+        timeline({"run": short_run}, [9], fps=10.0, speed=1.0)
+    with pytest.raises(p.ParameterError, match="fps and speed must be > 0"):
+        timeline({"run": short_run}, None, fps=10.0, speed=0.0)
+
+
+def _decoded_commands(html: str) -> list[dict]:
+    blobs = re.findall(r'^"([A-Za-z0-9+/=]+)",?$', html, flags=re.M)
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in blobs]
+
+
+def test_export_html_is_standalone_with_animation(short_run, tmp_path):
+    path = export_html({"run": short_run}, tmp_path / "trials.html", speed=1.0)
+    html = path.read_text()
+    assert "new MeshCat.Viewer" in html and "http://" not in html.split("<script>")[0]
+    commands = _decoded_commands(html)
+    kinds = {c["type"] for c in commands}
+    assert {"set_object", "set_transform", "set_animation", "set_property"} <= kinds
+    anim = [c for c in commands if c["type"] == "set_animation"][0]
+    paths = {a["path"] for a in anim["animations"]}
+    assert "/meshcat/pdtilc/robot/j1" in paths and "/meshcat/pdtilc/ghost/j2" in paths
+    assert sum(1 for p_ in paths if p_.startswith("/meshcat/pdtilc/labels/")) == 3  # one label per trial
+    assert anim["options"]["play"] is True
+
+
+def test_saved_results_reload_with_their_robot(tmp_path, short_run):
+    short_run.save(tmp_path / "case1")
+    short_run.save(tmp_path / "case2")
+    runs = load_results(tmp_path)
+    assert list(runs) == ["Case 1", "Case 2"]
+    assert robot_for_result(runs["Case 1"]).name == "two_link"
+    with pytest.raises(p.ResultFormatError, match="no saved result"):
+        load_results(tmp_path / "case1" / "nothing")
+
+
+def test_view_cli_writes_html(tmp_path, short_run):
+    from pdtilc_pin.cli import main
+
+    short_run.save(tmp_path / "run")
+    assert main(["view", str(tmp_path), "--trial", "3", "--html", str(tmp_path / "t.html")]) == 0
+    commands = _decoded_commands((tmp_path / "t.html").read_text())
+    labels = [c for c in commands if c["type"] == "set_object" and "/labels/" in c["path"]]
+    assert len(labels) == 1
+
+
+def test_live_server_smoke(short_run):
+    """One real Meshcat server on localhost: the scene streams without error."""
+    meshcat = pytest.importorskip("meshcat")
+    from pdtilc_pin.visualize import view_live
+
+    viewer = meshcat.Visualizer()
+    try:
+        assert viewer.url().startswith("http://127.0.0.1:")
+        frames = view_live(
+            {"run": short_run}, trials=[1], speed=4.0, fps=20.0, viewer=viewer, print_fn=lambda line: None
+        )
+        assert frames == 6  # 1 s at 4× speed, 20 fps: samples 0, 200, ..., 1000
+    finally:
+        viewer.window.server_proc.kill()
+        viewer.window.server_proc.wait()
