@@ -131,10 +131,10 @@ class _Section:
             return None
         value = self.table[key]
         if isinstance(value, list) and value and all(isinstance(r, list) for r in value):
-            rows = [_Section(self.name, {key: r}, (key,)).floats(key) for r in value]
+            rows = [_Section(self.name, {key: r}, (key,)).floats(key) or () for r in value]
             if len({len(r) for r in rows}) != 1:
                 raise ConfigError(f"{self.path(key)} rows must all have the same length, got {value!r}")
-            return tuple(rows)  # type: ignore[arg-type]
+            return tuple(rows)
         return self.floats(key)
 
 
@@ -248,7 +248,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         raw = init.table["states"]
         if not isinstance(raw, list) or not raw or not all(isinstance(r, list) for r in raw):
             raise ConfigError(f"initial_state.states must be a list of [q..., v...] lists, got {raw!r}")
-        states = tuple(_Section("initial_state", {"states": r}, ("states",)).floats("states") for r in raw)
+        states = tuple(_Section("initial_state", {"states": r}, ("states",)).floats("states") or () for r in raw)
     t_delta = sur.number("t_delta", None, lo=0.0, lo_open=True)
     config = ExperimentConfig(
         robot=robot.string("source", None) or "",
@@ -267,7 +267,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         b=sur.number("b", 1.0, lo=0.0, lo_open=True) or 1.0,
         alpha=sur.number("alpha", 100.0, lo=0.0, lo_open=True) or 100.0,
         t_delta=t_delta,
-        eps=float(sur.number("eps", 1e-9, lo=0.0)),
+        eps=sur.number("eps", 1e-9, lo=0.0) or 0.0,
         H1=gains.matrix("H1"),
         H2=gains.matrix("H2"),
         margin=gains.number("margin", 25.0, lo=0.5, lo_open=True) or 25.0,
@@ -278,8 +278,8 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         seed=seed,
         engine=run.string("engine", "auto", choices=("auto", "compiled", "python")) or "auto",
         initial_mode=init.string("mode", "auto", choices=("auto", "paper", "explicit")) or "auto",
-        position_fraction=float(init.number("position_fraction", 0.1, lo=0.0, hi=1.0)),
-        velocity_fraction=float(init.number("velocity_fraction", 0.1, lo=0.0, hi=1.0)),
+        position_fraction=init.number("position_fraction", 0.1, lo=0.0, hi=1.0) or 0.0,
+        velocity_fraction=init.number("velocity_fraction", 0.1, lo=0.0, hi=1.0) or 0.0,
         spread=init.number("spread", 10.0, lo=0.0, lo_open=True) or 10.0,
         initial_states=states,
         disturbance=dist.string("type", "none", choices=("none", "paper", "sinusoid")) or "none",

@@ -108,6 +108,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             f"H2 = diag({', '.join(f'{x:.4g}' for x in np.diag(law.H2))}), H1 = {c.rate:g}·H2"
         )
 
+    disturbance: Callable[..., object] | None
     if c.disturbance == "paper":
         if n != 2:
             raise ConfigError(f"disturbance.type = 'paper' is 2 torques; the robot has {n} joints")

@@ -14,11 +14,15 @@ import functools
 import importlib.machinery
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
 from .exceptions import PdtilcWarning
+
+if TYPE_CHECKING:
+    from .surface import PredefinedTimeSurface
 
 __all__ = ["kernel_status", "load_kernel", "model_arrays", "supports_model"]
 
@@ -35,7 +39,7 @@ _JOINT_CODES = {
 
 _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
-_MODEL_ARGS = [ctypes.c_int, _I, _I, _D, _D, _D, _D]
+_MODEL_ARGS: list[Any] = [ctypes.c_int, _I, _I, _D, _D, _D, _D]
 
 
 def _library_path() -> Path | None:
@@ -187,7 +191,7 @@ def model_arrays(model: pin.Model) -> dict[str, np.ndarray]:
     }
 
 
-def _ptr(arr: np.ndarray) -> ctypes.Array:
+def _ptr(arr: np.ndarray) -> Any:
     if arr.dtype == np.intc:
         return arr.ctypes.data_as(_I)
     return arr.ctypes.data_as(_D)
@@ -220,7 +224,7 @@ def run_trial_kernel(
     d_half: np.ndarray,
     H1: np.ndarray,
     H2: np.ndarray,
-    surface: object,
+    surface: PredefinedTimeSurface,
     x0: np.ndarray,
     bound: float,
 ) -> tuple[int, float, dict[str, np.ndarray]]:
@@ -232,7 +236,9 @@ def run_trial_kernel(
     s0_out = np.zeros(n)
     inputs = [np.ascontiguousarray(x, dtype=float) for x in (qd, vd, ad, decay, u_half, d_half, s0_out, H1, H2, x0)]
     inputs[6] = s0_out  # written by the kernel
-    out = {name: np.zeros((steps + 1, n)) for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")}
+    out: dict[str, np.ndarray] = {
+        name: np.zeros((steps + 1, n)) for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
+    }
     mass = np.zeros((steps + 1, n, n))
     fail = np.zeros(1)
     status = lib.pdtilc_run_trial(

@@ -9,6 +9,7 @@ solve the algebraic loop ``(M − K)·q̈ = u0 + d − h`` exactly.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from .exceptions import ParameterError, ShapeError
 __all__ = ["LearningLaw", "PDTypeILC", "spectral_radius"]
 
 
-def _gain_matrix(value: object, name: str) -> np.ndarray:
+def _gain_matrix(value: Any, name: str) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 1:
         arr = np.diag(arr)
@@ -67,7 +68,7 @@ class PDTypeILC(LearningLaw):
 
     """
 
-    def __init__(self, H1: object, H2: object) -> None:
+    def __init__(self, H1: Any, H2: Any) -> None:
         self.H1 = _gain_matrix(H1, "H1")
         self.H2 = _gain_matrix(H2, "H2")
         if self.H1.shape != self.H2.shape:

@@ -11,6 +11,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ def paper_initial_states(trials: int, n: int, seed: int | None = None, spread: f
 class ProgressPrinter:
     """Default progress display: one line per finished trial on stderr."""
 
-    def __init__(self, label: str = "", stream: object = None) -> None:
+    def __init__(self, label: str = "", stream: Any = None) -> None:
         self.label = label
         self.stream = stream if stream is not None else sys.stderr
         self._start = time.perf_counter()

@@ -5,10 +5,12 @@ All are computed from a :class:`~pdtilc_pin.simulate.Trial` on its sample grid.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
 
+from .exceptions import ResultFormatError
 from .simulate import Trial
 from .surface import PredefinedTimeSurface
 
@@ -55,8 +57,11 @@ class TrialMetrics:
         return {k: _jsonable(v) for k, v in asdict(self).items()}
 
     @classmethod
-    def from_dict(cls, d: dict[str, object]) -> TrialMetrics:
+    def from_dict(cls, d: dict[str, Any]) -> TrialMetrics:
         """Inverse of :meth:`to_dict`."""
+        names = {f.name for f in fields(cls)}
+        if set(d) != names:
+            raise ResultFormatError(f"trial metrics have keys {sorted(d)}; expected {sorted(names)}")
         return cls(**{k: _unjson(v) for k, v in d.items()})
 
 
@@ -68,7 +73,7 @@ def _jsonable(v: object) -> object:
     return v
 
 
-def _unjson(v: object) -> object:
+def _unjson(v: Any) -> Any:
     if isinstance(v, list):
         return [_unjson(x) for x in v]
     if isinstance(v, str):

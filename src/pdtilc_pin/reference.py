@@ -9,7 +9,7 @@ evaluated on a whole grid at once; :func:`sample_reference` falls back to a loop
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -54,10 +54,11 @@ class SinusoidReference:
 
     """
 
-    amplitude: np.ndarray
-    omega: np.ndarray
-    phase: np.ndarray = field(default_factory=lambda: np.zeros(1))
-    offset: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    # Any array-like on input; float vectors of length n after __post_init__.
+    amplitude: Any
+    omega: Any
+    phase: Any = field(default_factory=lambda: np.zeros(1))
+    offset: Any = field(default_factory=lambda: np.zeros(1))
 
     def __post_init__(self) -> None:
         parts = {k: _as_1d(getattr(self, k), k) for k in ("amplitude", "omega", "phase", "offset")}
@@ -104,7 +105,7 @@ class SinusoidReference:
         return {k: getattr(self, k).tolist() for k in ("amplitude", "omega", "phase", "offset")}
 
 
-def sample_reference(reference: object, times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sample_reference(reference: Any, times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Evaluate any reference on ``times`` and check it gives n joints."""
     times = np.asarray(times, dtype=float)
     if hasattr(reference, "sample"):

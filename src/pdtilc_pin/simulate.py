@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -185,7 +186,7 @@ class _StageInputs:
     s0: np.ndarray
 
 
-def _compiled_engine(engine: str, robot: Robot, law: LearningLaw, state_dist: bool) -> tuple[object, str]:
+def _compiled_engine(engine: str, robot: Robot, law: LearningLaw, state_dist: bool) -> tuple[Any, str]:
     """(kernel, "") when the compiled kernel can run this trial, else (None, reason)."""
     if engine == "python":
         return None, "engine='python' was asked for"
@@ -202,16 +203,17 @@ def _compiled_engine(engine: str, robot: Robot, law: LearningLaw, state_dist: bo
 
 
 def _run_compiled(
-    lib: object,
+    lib: Any,
     robot: Robot,
     surface: PredefinedTimeSurface,
-    law: PDTypeILC,
+    law: LearningLaw,
     inputs: _StageInputs,
     x0: np.ndarray,
     grid: TimeGrid,
     bound: float,
     trial_index: int,
 ) -> dict[str, np.ndarray]:
+    assert isinstance(law, PDTypeILC) and inputs.disturbance is not None  # checked by _compiled_engine
     status, fail_time, out = kernel.run_trial_kernel(
         lib,
         kernel.model_arrays(robot.model),
@@ -296,12 +298,13 @@ def _run_python(
         if state_disturbance is not None:
             dist = check_state_disturbance(state_disturbance(half[j], q, v), n, state_disturbance)
         else:
+            assert d_half is not None  # sampled up front for a time-only disturbance
             dist = d_half[j]
         qdd = np.linalg.solve(m - K, u0 + dist - h)
         return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd, m
 
     names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    out = {name: np.empty((steps + 1, n)) for name in names}
+    out: dict[str, np.ndarray] = {name: np.empty((steps + 1, n)) for name in names}
     mass = np.empty((steps + 1, n, n))
     q, v = x0[:n].copy(), x0[n:].copy()
     for i in range(steps + 1):

@@ -25,6 +25,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import meshcat
 import meshcat.animation as mca
@@ -59,11 +60,11 @@ class GeometryItem:
     name: str
     joint: int
     local: np.ndarray  # joint frame → geometry frame (with mesh scale and the cylinder axis fix)
-    geometry: object
+    geometry: Any
     color: tuple[float, float, float, float]
 
 
-def _mesh_geometry(path: str) -> object | None:
+def _mesh_geometry(path: str) -> Any:
     suffix = Path(path).suffix.lower()
     loaders = {".dae": mg.DaeMeshGeometry, ".stl": mg.StlMeshGeometry, ".obj": mg.ObjMeshGeometry}
     return loaders[suffix].from_file(path) if suffix in loaders else None
@@ -112,7 +113,7 @@ def _text_png(lines: Sequence[str], width: int = 1024, height: int = 128) -> byt
     image = Image.new("RGBA", (width, height), (255, 255, 255, 225))
     draw = ImageDraw.Draw(image)
 
-    def font_of(size: int) -> object:
+    def font_of(size: int) -> Any:
         try:
             return ImageFont.load_default(size=size)
         except TypeError:  # Pillow < 10.1 has no scalable default font
@@ -146,7 +147,7 @@ class TrialScene:
     geometry is a child with its fixed local placement.
     """
 
-    def __init__(self, robot: Robot, viewer: object, *, root: str = ROOT, ghost_kind: str = "collision") -> None:
+    def __init__(self, robot: Robot, viewer: Any, *, root: str = ROOT, ghost_kind: str = "collision") -> None:
         self.robot = robot
         self.viewer = viewer
         self.root = root
@@ -308,7 +309,7 @@ def _draw_static(scene: TrialScene, segments: Sequence[Segment]) -> None:
         label.set_property("visible", idx == 0)
 
 
-def _clip(frames: list[int], tracks: dict[str, tuple[str, list[object]]], fps: float) -> mca.AnimationClip:
+def _clip(frames: list[int], tracks: dict[str, tuple[str, list[Any]]], fps: float) -> mca.AnimationClip:
     return mca.AnimationClip(
         tracks={
             name: mca.AnimationTrack(name, jstype, list(frames), values) for name, (jstype, values) in tracks.items()
@@ -360,7 +361,7 @@ def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) 
     return animation
 
 
-def _path_of(viewer: object, path: str) -> object:
+def _path_of(viewer: Any, path: str) -> Any:
     node = viewer[path]
     return getattr(node, "path", path)
 
@@ -400,10 +401,10 @@ class SceneRecorder:
     """
 
     def __init__(self) -> None:
-        self.nodes: dict[str, dict[str, object]] = {}
-        self.commands: list[dict[str, object]] = []
+        self.nodes: dict[str, dict[str, Any]] = {}
+        self.commands: list[dict[str, Any]] = []
 
-    def send(self, command: object) -> None:
+    def send(self, command: Any) -> None:
         """Record one meshcat command (same lowering as the ZMQ window)."""
         data = command.lower()
         self.commands.append(data)
@@ -419,7 +420,7 @@ class SceneRecorder:
         elif kind == "set_transform":
             node["transform"] = packed
         elif kind == "set_property":
-            node["properties"].append(packed)  # type: ignore[union-attr]
+            node["properties"].append(packed)
         elif kind == "set_animation":
             node["animation"] = packed
 
@@ -433,7 +434,7 @@ class SceneRecorder:
                 value = node[key]
                 for blob in value if isinstance(value, list) else [value]:
                     if blob is not None:
-                        blobs.append(base64.b64encode(blob).decode("ascii"))  # type: ignore[arg-type]
+                        blobs.append(base64.b64encode(blob).decode("ascii"))
         commands = ",\n".join(f'"{b}"' for b in blobs)
         return f"""<!DOCTYPE html>
 <html>
@@ -542,7 +543,7 @@ def view_live(
     trials: Sequence[int] | None = None,
     speed: float = 1.0,
     fps: float = 30.0,
-    viewer: object | None = None,
+    viewer: Any = None,
     print_fn: Callable[[str], None] = print,
 ) -> int:
     """Start (or use) a Meshcat server and stream the trials; returns the frames sent."""
