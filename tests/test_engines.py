@@ -9,6 +9,18 @@ import pdtilc_pin as p
 from pdtilc_pin import kernel
 from pdtilc_pin.simulate import TimeGrid, simulate_trial
 
+
+def _short_paper_run(**kwargs):
+    """One 0.2 s trial of the paper's arm and law (Ts = 0.1 s), with run_ilc keyword overrides."""
+    return p.run_ilc(
+        p.load_robot("two_link"),
+        p.SinusoidReference.paper(),
+        p.PredefinedTimeSurface.paper(Ts=0.1),
+        p.PDTypeILC.paper(),
+        **{"trials": 1, "duration": 0.2, "seed": 0, **kwargs},
+    )
+
+
 requires_kernel = pytest.mark.skipif(kernel.kernel_status() != "compiled", reason=kernel.kernel_status())
 
 
@@ -47,49 +59,18 @@ def test_compiled_matches_python(name):
 
 @requires_kernel
 def test_compiled_divergence_is_reported():
-    robot = p.load_robot("two_link")
     with pytest.raises(p.DivergenceError, match=r"trial 1 diverged at t = "):
-        p.run_ilc(
-            robot,
-            p.SinusoidReference.paper(),
-            p.PredefinedTimeSurface.paper(Ts=0.1),
-            p.PDTypeILC.paper(),
-            trials=1,
-            duration=0.2,
-            initial_states=[[0, 0, 0, 2e4]],
-            engine="compiled",
-        )
+        _short_paper_run(initial_states=[[0, 0, 0, 2e4]], seed=None, engine="compiled")
 
 
 def test_compiled_refuses_state_disturbance():
-    robot = p.load_robot("two_link")
     with pytest.raises(p.ParameterError, match=r"engine='compiled' cannot run this trial: .*d\(t, q, v\)"):
-        p.run_ilc(
-            robot,
-            p.SinusoidReference.paper(),
-            p.PredefinedTimeSurface.paper(Ts=0.1),
-            p.PDTypeILC.paper(),
-            trials=1,
-            duration=0.2,
-            seed=0,
-            disturbance=lambda t, q, v: 0 * q,
-            engine="compiled",
-        )
+        _short_paper_run(disturbance=lambda t, q, v: 0 * q, engine="compiled")
 
 
 def test_unknown_engine():
-    robot = p.load_robot("two_link")
     with pytest.raises(p.ParameterError, match=r"engine must be one of \('auto', 'compiled', 'python'\), got 'gpu'"):
-        p.run_ilc(
-            robot,
-            p.SinusoidReference.paper(),
-            p.PredefinedTimeSurface.paper(Ts=0.1),
-            p.PDTypeILC.paper(),
-            trials=1,
-            duration=0.2,
-            seed=0,
-            engine="gpu",
-        )
+        _short_paper_run(engine="gpu")
 
 
 def test_model_arrays_rebuild_the_same_dynamics():

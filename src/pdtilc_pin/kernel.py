@@ -66,39 +66,11 @@ def _load() -> tuple[ctypes.CDLL | None, str]:
     except OSError as err:
         return None, f"the compiled kernel {path.name} does not load ({err})"
     lib.pdtilc_run_trial.restype = ctypes.c_int
+    # model, n, steps, dt, 9 input arrays, 6 surface scalars, x0, bound, 10 output arrays
     lib.pdtilc_run_trial.argtypes = [
-        *_MODEL_ARGS,
-        ctypes.c_int,
-        ctypes.c_int,
-        ctypes.c_double,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        ctypes.c_double,
-        ctypes.c_double,
-        ctypes.c_double,
-        ctypes.c_double,
-        ctypes.c_double,
-        ctypes.c_double,
-        _D,
-        ctypes.c_double,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-        _D,
-    ]
+        *_MODEL_ARGS, ctypes.c_int, ctypes.c_int, ctypes.c_double, *[_D] * 9, *[ctypes.c_double] * 6,
+        _D, ctypes.c_double, *[_D] * 10,
+    ]  # fmt: skip
     lib.pdtilc_bare_calls.restype = ctypes.c_double
     lib.pdtilc_bare_calls.argtypes = [*_MODEL_ARGS, ctypes.c_int, _D, _D, ctypes.c_int]
     reason = _self_check(lib)
