@@ -105,3 +105,21 @@ def test_run_shipped_config_by_name(tmp_path):
 def test_run_missing_config_lists_shipped(tmp_path, capsys):
     assert main(["run", str(tmp_path / "none.toml")]) == 2
     assert "shipped configs are ['paper', 'paper_case2']" in capsys.readouterr().err
+
+
+def test_divergence_keeps_finished_trials(tmp_path, capsys):
+    """A run that diverges in trial 2 saves trial 1 and names trial and time."""
+    config = tmp_path / "wild.toml"
+    config.write_text(
+        '[robot]\nsource = "two_link"\n[reference]\npreset = "paper"\n[surface]\nTs = 0.5\n'
+        "[gains]\nH1 = [1500.0, 800.0]\nH2 = [1500.0, 400.0]\n"
+        '[run]\ntrials = 2\nduration = 1.0\n[initial_state]\nmode = "explicit"\n'
+        "states = [[0.0, 1.0, 0.0, 0.0], [0.0, 1.0, 0.0, 3.0e4]]\n"
+    )
+    assert main(["run", str(config), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "trial 2 diverged at t = " in err and "1 trial(s) finished before it are saved" in err
+    from pdtilc_pin import ILCResult
+
+    partial = ILCResult.load(tmp_path / "out" / "run_partial")
+    assert len(partial) == 1

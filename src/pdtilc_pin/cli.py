@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from .exceptions import PdtilcError
+from .exceptions import DivergenceError, PdtilcError
 from .learning import ProgressPrinter
 from .paper import (
     LAMBDA_READINGS,
@@ -26,6 +28,23 @@ from .report import console_table, write_report
 from .results import ILCResult
 
 __all__ = ["main"]
+
+
+@contextlib.contextmanager
+def _keep_partial(folder: Path) -> Iterator[None]:
+    """On divergence, save the trials that finished before it into ``folder`` and say so."""
+    try:
+        yield
+    except DivergenceError as err:
+        if err.partial is not None and len(err.partial) > 0:
+            err.partial.save(folder)
+            raise DivergenceError(
+                f"{err} — the {len(err.partial)} trial(s) finished before it are saved in {folder}",
+                trial=err.trial,
+                time=err.time,
+                partial=err.partial,
+            ) from err
+        raise
 
 
 def _lam_label(lam: float) -> str:
@@ -46,15 +65,16 @@ def _paper(args: argparse.Namespace) -> int:
             f"{args.duration:g} s, λ = {_lam_label(args.lam)}",
             file=sys.stderr,
         )
-        result = run_paper_case(
-            case,
-            trials=args.trials,
-            duration=args.duration,
-            lam=args.lam,
-            seed=args.seed,
-            setup=setup,
-            progress=ProgressPrinter(f"{label} "),
-        )
+        with _keep_partial(out / f"case{case}_partial"):
+            result = run_paper_case(
+                case,
+                trials=args.trials,
+                duration=args.duration,
+                lam=args.lam,
+                seed=args.seed,
+                setup=setup,
+                progress=ProgressPrinter(f"{label} "),
+            )
         result.save(out / f"case{case}")
         runs[label] = result
         print(f"\n{label} (λ = {_lam_label(args.lam)}, T = {args.duration:g} s)\n{console_table(result)}\n")
@@ -165,8 +185,9 @@ def _run(args: argparse.Namespace) -> int:
         html=True if args.html else None,
     )
     start = time.perf_counter()
-    exp, result = run_experiment(config, progress=True)
     out = config.output_dir()
+    with _keep_partial(out / "run_partial"):
+        exp, result = run_experiment(config, progress=True)
     write_outputs(exp, result, out, html=config.html)
     print(summary(exp, result))
     print(
