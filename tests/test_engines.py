@@ -105,3 +105,16 @@ def test_paper_case_engines_agree():
             a, b = getattr(tc, field), getattr(tp, field)
             np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field)
     np.testing.assert_allclose(runs[0].mae_after_ts, runs[1].mae_after_ts, rtol=1e-6)
+
+
+def test_auto_falls_back_to_numpy_without_kernel(monkeypatch):
+    """With no compiled kernel, engine='auto' warns once and gives the same trial."""
+    expected = _short_paper_run(engine="python")
+    monkeypatch.setattr(kernel, "_load", lambda: (None, "the compiled kernel was not built at install time"))
+    kernel._warn_once.cache_clear()
+    with pytest.warns(p.PdtilcWarning, match="not built at install time; using the pure Python simulator"):
+        result = _short_paper_run(engine="auto")
+    np.testing.assert_array_equal(result.trials[0].u, expected.trials[0].u)
+    with pytest.raises(p.ParameterError, match="engine='compiled' cannot run this trial: the compiled kernel was not"):
+        _short_paper_run(engine="compiled")
+    kernel._warn_once.cache_clear()
