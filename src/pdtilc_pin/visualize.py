@@ -337,7 +337,6 @@ def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) 
             gauge.append([1.0, 1.0, gauge_fraction(float(np.max(np.abs(trial.e[i]))))])
             frames.append(frame)
             frame += 1
-    root = scene.viewer[scene.root].path if hasattr(scene.viewer[scene.root], "path") else None
     for path, mats in poses.items():
         animation.clips[_path_of(scene.viewer, path)] = _clip(
             frames,
@@ -357,7 +356,6 @@ def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) 
         animation.clips[_path_of(scene.viewer, f"{scene.root}/labels/{idx}")] = _clip(
             keys, {"visible": ("boolean", values)}, fps
         )
-    del root
     return animation
 
 
