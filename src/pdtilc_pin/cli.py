@@ -136,9 +136,9 @@ def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILC
 
 def _gravity_note(setup: PaperSetup) -> str:
     t = np.linspace(0.0, 2 * np.pi / 3, 2001)
-    qd, _, ad = setup.reference.sample(t)
+    qd, vd, ad = setup.reference.sample(t)
     g1 = np.array([setup.robot.gravity_torque(q)[0] for q in qd])
-    tau = np.array([setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, *setup.reference.sample(t)[1:])])
+    tau = np.array([setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, vd, ad)])
     return (
         f"Along the reference, gravity alone on joint 1 ranges over |g1| ∈ [{np.abs(g1).min():.1f}, "
         f"{np.abs(g1).max():.1f}] N·m and the exact inverse-dynamics torque peaks at "

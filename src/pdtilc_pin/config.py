@@ -39,6 +39,20 @@ def _type_name(value: object) -> str:
     return type(value).__name__
 
 
+def _as_floats(value: object, path: str, length: int | None = None) -> tuple[float, ...]:
+    """A number or a non-empty list of finite numbers (of ``length`` entries if given)."""
+    items = [value] if isinstance(value, Number) and not isinstance(value, bool) else value
+    if (
+        not isinstance(items, list)
+        or not items
+        or not all(isinstance(x, Number) and not isinstance(x, bool) and math.isfinite(x) for x in items)
+    ):
+        raise ConfigError(f"{path} must be a number or a non-empty list of numbers, got {value!r}")
+    if length is not None and len(items) != length:
+        raise ConfigError(f"{path} must have {length} entries, got {len(items)}: {value!r}")
+    return tuple(float(x) for x in items)
+
+
 class _Section:
     """Reads one table of the config, remembering which keys were used."""
 
@@ -113,17 +127,7 @@ class _Section:
         """A number or a list of numbers (one per joint)."""
         if key not in self.table:
             return None
-        value = self.table[key]
-        items = [value] if isinstance(value, Number) and not isinstance(value, bool) else value
-        if (
-            not isinstance(items, list)
-            or not items
-            or not all(isinstance(x, Number) and not isinstance(x, bool) and math.isfinite(x) for x in items)
-        ):
-            raise ConfigError(f"{self.path(key)} must be a number or a non-empty list of numbers, got {value!r}")
-        if length is not None and len(items) != length:
-            raise ConfigError(f"{self.path(key)} must have {length} entries, got {len(items)}: {value!r}")
-        return tuple(float(x) for x in items)
+        return _as_floats(self.table[key], self.path(key), length)
 
     def matrix(self, key: str) -> tuple[tuple[float, ...], ...] | tuple[float, ...] | None:
         """A list of numbers (a diagonal) or a list of equal-length lists (a matrix)."""
@@ -131,7 +135,7 @@ class _Section:
             return None
         value = self.table[key]
         if isinstance(value, list) and value and all(isinstance(r, list) for r in value):
-            rows = [_Section(self.name, {key: r}, (key,)).floats(key) or () for r in value]
+            rows = [_as_floats(r, self.path(key)) for r in value]
             if len({len(r) for r in rows}) != 1:
                 raise ConfigError(f"{self.path(key)} rows must all have the same length, got {value!r}")
             return tuple(rows)
@@ -248,7 +252,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         raw = init.table["states"]
         if not isinstance(raw, list) or not raw or not all(isinstance(r, list) for r in raw):
             raise ConfigError(f"initial_state.states must be a list of [q..., v...] lists, got {raw!r}")
-        states = tuple(_Section("initial_state", {"states": r}, ("states",)).floats("states") or () for r in raw)
+        states = tuple(_as_floats(r, "initial_state.states") for r in raw)
     t_delta = sur.number("t_delta", None, lo=0.0, lo_open=True)
     config = ExperimentConfig(
         robot=robot.string("source", None) or "",

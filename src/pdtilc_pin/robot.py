@@ -173,12 +173,16 @@ class Robot:
         best = max(bodies, key=lambda i: (_depth(self.model, frames[i].parentJoint), i))
         return str(frames[best].name)
 
-    def frame_placement(self, q: object, frame: str) -> np.ndarray:
-        """World pose of ``frame`` at configuration q, as a 4×4 homogeneous matrix [m]."""
+    def frame_id(self, frame: str) -> int:
+        """Index of the frame named ``frame`` (the last one where names repeat)."""
         names = self.frame_names()
         if frame not in names:
             raise UnknownJointError(f"unknown frame {frame!r}; frames are {names}")
-        fid = len(names) - 1 - names[::-1].index(frame)
+        return len(names) - 1 - names[::-1].index(frame)
+
+    def frame_placement(self, q: object, frame: str) -> np.ndarray:
+        """World pose of ``frame`` at configuration q, as a 4×4 homogeneous matrix [m]."""
+        fid = self.frame_id(frame)
         pin.framesForwardKinematics(self.model, self.data, self._q(q))
         return np.array(self.data.oMf[fid].homogeneous)
 

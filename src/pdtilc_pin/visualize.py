@@ -225,9 +225,7 @@ class TrialScene:
 
     def end_effector_path(self, q: np.ndarray) -> np.ndarray:
         """3 × N end-effector positions [m] along the configurations q (N × n)."""
-        frame = self.robot.end_effector_frame()
-        names = self.robot.frame_names()
-        fid = len(names) - 1 - names[::-1].index(frame)
+        fid = self.robot.frame_id(self.robot.end_effector_frame())
         out = np.empty((3, len(q)))
         for i, qi in enumerate(q):
             pin.framesForwardKinematics(self.robot.model, self.data, qi)
