@@ -27,9 +27,9 @@ import pinocchio as pin
 
 import pdtilc_pin as p
 from pdtilc_pin import kernel
+from pdtilc_pin.app.config import parse_config
+from pdtilc_pin.app.experiment import build_experiment
 from pdtilc_pin.batch import run_ilc_batch
-from pdtilc_pin.config import parse_config
-from pdtilc_pin.experiment import build_experiment
 from pdtilc_pin.simulate import TimeGrid, simulate_trial
 
 
@@ -88,7 +88,7 @@ def paper_wall_time() -> float:
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
         subprocess.run(
-            [sys.executable, "-m", "pdtilc_pin.cli", "paper", "--no-sensitivity", "--out", out],
+            [sys.executable, "-m", "pdtilc_pin.app.cli", "paper", "--no-sensitivity", "--out", out],
             check=True,
             capture_output=True,
         )
@@ -97,7 +97,7 @@ def paper_wall_time() -> float:
 
 def paper_simulation_time() -> float:
     """Wall time of the 20 trials alone (both cases), in this process."""
-    from pdtilc_pin.paper import run_paper_case
+    from pdtilc_pin.app.paper import run_paper_case
 
     t0 = time.perf_counter()
     run_paper_case(1)
@@ -112,7 +112,7 @@ def peak_memory_mib() -> tuple[float, float, float]:
     peak of the allocations traced during the run — numpy arrays included).
     """
     code = (
-        "import resource, tracemalloc; from pdtilc_pin.paper import run_paper_case; "
+        "import resource, tracemalloc; from pdtilc_pin.app.paper import run_paper_case; "
         "base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss; tracemalloc.start(); r = run_paper_case(1); "
         "peak = tracemalloc.get_traced_memory()[1]; "
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, base, peak)"

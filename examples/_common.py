@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from pdtilc_pin.config import load_config
-from pdtilc_pin.experiment import run_experiment, summary, write_outputs
+from pdtilc_pin.app.config import load_config
+from pdtilc_pin.app.experiment import run_experiment, summary, write_outputs
 
 HERE = Path(__file__).resolve().parent
 

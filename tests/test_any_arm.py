@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import pdtilc_pin as p
-from pdtilc_pin.config import load_config, parse_config
+from pdtilc_pin.app.config import load_config, parse_config
+from pdtilc_pin.app.experiment import build_experiment, run_experiment
 from pdtilc_pin.defaults import default_gains, default_reference, joint_ranges
-from pdtilc_pin.experiment import build_experiment, run_experiment
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

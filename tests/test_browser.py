@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import pdtilc_pin as p
-from pdtilc_pin.visualize import export_html
+from pdtilc_pin.app.visualize import export_html
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 FLAGS = [

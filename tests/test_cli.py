@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from pdtilc_pin.cli import main
+from pdtilc_pin.app.cli import main
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +79,7 @@ def test_duration_not_longer_than_ts(capsys, tmp_path):
 
 def test_robots_lists_arms_with_dof_and_mass():
     out = subprocess.run(
-        [sys.executable, "-m", "pdtilc_pin.cli", "robots"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "pdtilc_pin.app.cli", "robots"], capture_output=True, text=True, check=True
     ).stdout
     lines = {line.split()[0]: line.split() for line in out.splitlines()[1:]}
     assert lines["two_link"][1:3] == ["2", "15.000"]

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 
 import pdtilc_pin as p
-from pdtilc_pin.config import load_config, parse_config
-from pdtilc_pin.experiment import build_experiment, run_experiment
-from pdtilc_pin.paper import run_paper_case
-from pdtilc_pin.resources import shipped_configs
+from pdtilc_pin.app.config import load_config, parse_config, shipped_configs
+from pdtilc_pin.app.experiment import build_experiment, run_experiment
+from pdtilc_pin.app.paper import run_paper_case
 
 
 def _cfg(**sections):

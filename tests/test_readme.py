@@ -5,8 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from pdtilc_pin.paper import run_paper_case
-from pdtilc_pin.report import markdown_table
+from pdtilc_pin.app.paper import run_paper_case
+from pdtilc_pin.app.report import markdown_table
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

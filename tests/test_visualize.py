@@ -11,7 +11,7 @@ import pytest
 import umsgpack
 
 import pdtilc_pin as p
-from pdtilc_pin.visualize import (
+from pdtilc_pin.app.visualize import (
     TrialScene,
     build_animation,
     export_html,
@@ -201,7 +201,7 @@ def test_saved_results_reload_with_their_robot(tmp_path, short_run):
 
 
 def test_view_cli_writes_html(tmp_path, short_run):
-    from pdtilc_pin.cli import main
+    from pdtilc_pin.app.cli import main
 
     short_run.save(tmp_path / "run")
     assert main(["view", str(tmp_path), "--trial", "3", "--html", str(tmp_path / "t.html")]) == 0
@@ -213,7 +213,7 @@ def test_view_cli_writes_html(tmp_path, short_run):
 def test_live_server_smoke(short_run):
     """One real Meshcat server on localhost: the scene streams without error."""
     meshcat = pytest.importorskip("meshcat")
-    from pdtilc_pin.visualize import view_live
+    from pdtilc_pin.app.visualize import view_live
 
     viewer = meshcat.Visualizer()
     try:

@@ -12,7 +12,6 @@ __all__ = [
     "SHIPPED_ROBOTS",
     "ExampleRobot",
     "example_robot_data_dir",
-    "shipped_configs",
     "shipped_urdf",
 ]
 
@@ -60,12 +59,6 @@ def shipped_urdf(name: str) -> Path:
         return Path(str(packaged))
     # Running from a source checkout without an install: the top-level urdf/ folder.
     return Path(__file__).resolve().parents[2] / "urdf" / filename
-
-
-def shipped_configs() -> dict[str, Path]:
-    """Shipped experiment configs: name → TOML path (``paper``, ``paper_case2``)."""
-    folder = Path(__file__).resolve().parent / "configs"
-    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
 
 
 def example_robot_data_dir() -> Path | None:

@@ -12,14 +12,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .disturbance import paper_disturbance
-from .laws import PDTypeILC
-from .learning import run_ilc
-from .reference import SinusoidReference
+from ..disturbance import paper_disturbance
+from ..laws import PDTypeILC
+from ..learning import run_ilc
+from ..reference import SinusoidReference
+from ..results import ILCResult
+from ..robot import Robot, load_robot
+from ..surface import PredefinedTimeSurface
 from .report import Claim
-from .results import ILCResult
-from .robot import Robot, load_robot
-from .surface import PredefinedTimeSurface
 
 __all__ = [
     "LAMBDA_READINGS",

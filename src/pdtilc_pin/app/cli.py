@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import DivergenceError, PdtilcError
-from .learning import ProgressPrinter
+from ..exceptions import DivergenceError, PdtilcError
+from ..learning import ProgressPrinter
+from ..results import ILCResult
 from .paper import (
     LAMBDA_READINGS,
     PAPER_DURATION,
@@ -25,7 +26,6 @@ from .paper import (
 )
 from .plots import write_figures
 from .report import console_table, write_report
-from .results import ILCResult
 
 __all__ = ["main"]
 
@@ -166,9 +166,8 @@ def _ambiguities(args: argparse.Namespace) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .config import load_config
+    from .config import load_config, shipped_configs
     from .experiment import run_experiment, summary, write_outputs
-    from .resources import shipped_configs
 
     source = Path(args.config)
     shipped = shipped_configs()
@@ -224,7 +223,7 @@ def _view(args: argparse.Namespace) -> int:
 
 
 def _robots(args: argparse.Namespace) -> int:
-    from .robot import available_robots, load_robot
+    from ..robot import available_robots, load_robot
 
     print(f"{'name':<12} {'DOF':>4} {'mass [kg]':>10}  joints")
     for name in available_robots():

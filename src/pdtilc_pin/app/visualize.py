@@ -34,9 +34,9 @@ import numpy as np
 import pinocchio as pin
 import umsgpack
 
-from .exceptions import ParameterError, ResultFormatError, RobotLoadError
-from .results import ILCResult
-from .robot import Robot, available_robots, load_robot
+from ..exceptions import ParameterError, ResultFormatError, RobotLoadError
+from ..results import ILCResult
+from ..robot import Robot, available_robots, load_robot
 
 __all__ = [
     "SceneRecorder",

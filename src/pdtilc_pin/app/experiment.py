@@ -8,18 +8,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..defaults import default_gains, default_initial_states, default_reference
+from ..disturbance import SinusoidDisturbance, paper_disturbance
+from ..exceptions import ConfigError, PdtilcError, ShapeError
+from ..laws import PDTypeILC
+from ..learning import ProgressPrinter, paper_initial_states, run_ilc
+from ..reference import SinusoidReference, sample_reference
+from ..results import ILCResult
+from ..robot import Robot, load_robot
+from ..surface import PredefinedTimeSurface
 from .config import ExperimentConfig
-from .defaults import default_gains, default_initial_states, default_reference
-from .disturbance import SinusoidDisturbance, paper_disturbance
-from .exceptions import ConfigError, PdtilcError, ShapeError
-from .laws import PDTypeILC
-from .learning import ProgressPrinter, paper_initial_states, run_ilc
 from .plots import write_figures
-from .reference import SinusoidReference, sample_reference
 from .report import console_table, write_report
-from .results import ILCResult
-from .robot import Robot, load_robot
-from .surface import PredefinedTimeSurface
 
 __all__ = ["Experiment", "build_experiment", "run_experiment", "write_outputs"]
 

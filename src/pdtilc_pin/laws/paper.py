@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import ParameterError, ShapeError
+from ..exceptions import ParameterError, ShapeError
 
 __all__ = ["LearningLaw", "PDTypeILC", "spectral_radius"]
 

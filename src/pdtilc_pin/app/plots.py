@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from .results import ILCResult  # noqa: E402
+from ..results import ILCResult  # noqa: E402
 
 __all__ = ["plot_control", "plot_mae", "plot_settling", "plot_tracking", "write_figures"]
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .results import ILCResult
+from ..results import ILCResult
 
 __all__ = ["Claim", "console_table", "markdown_table", "write_report"]
 

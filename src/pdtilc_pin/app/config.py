@@ -11,7 +11,7 @@ the key's path (``run.trials``) and what is allowed. Example::
     trials = 5
     duration = 10.0                   # [s]
 
-See ``src/pdtilc_pin/configs/paper.toml`` for every key.
+See ``src/pdtilc_pin/app/configs/paper.toml`` for every key.
 """
 
 from __future__ import annotations
@@ -23,14 +23,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .exceptions import ConfigError
+from ..exceptions import ConfigError
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["ExperimentConfig", "load_config", "parse_config"]
+__all__ = ["ExperimentConfig", "load_config", "parse_config", "shipped_configs"]
 
 Number = (int, float)
 
@@ -329,3 +329,9 @@ def load_config(path: str | Path) -> ExperimentConfig:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path} is not valid TOML: {err}") from err
     return parse_config(doc, source_file=str(path))
+
+
+def shipped_configs() -> dict[str, Path]:
+    """Shipped experiment configs: name → TOML path (``paper``, ``paper_case2``)."""
+    folder = Path(__file__).resolve().parent / "configs"
+    return {p.stem: p for p in sorted(folder.glob("*.toml"))}
