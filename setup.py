@@ -51,6 +51,7 @@ elif prefix is not None:
         Extension(
             "pdtilc_pin._trial_kernel",
             sources=["src/pdtilc_pin/_kernel/trial_kernel.cpp"],
+            depends=["src/pdtilc_pin/_kernel/surface.hpp"],
             include_dirs=[str(prefix / "include"), str(prefix / "include" / "eigen3")],
             library_dirs=[str(prefix / "lib")],
             libraries=["pinocchio_default"],

@@ -14,6 +14,8 @@
 
 #include <Eigen/LU>
 
+#include "surface.hpp"
+
 #include <cmath>
 #include <string>
 
@@ -62,23 +64,7 @@ bool build_model(Model& model, int njoints, const int* parents, const int* types
   return true;
 }
 
-struct Surface {
-  double c, a, b, lam, alpha, epsl;  // epsl = ε^λ
-
-  // φ(e) and φ'(e) with one pow: |e|^(1−λ) = |e|/|e|^λ, max(|e|, ε)^(−λ) = 1/max(|e|^λ, ε^λ).
-  void phi(double e, double& phi_out, double& dphi_out) const {
-    const double ae = std::abs(e);
-    if (ae > 0.0) {
-      const double p = std::pow(ae, lam);
-      phi_out = c * (a * ae / p + b * ae * p);
-      if (e < 0.0) phi_out = -phi_out;
-      dphi_out = c * (a * (1.0 - lam) / std::max(p, epsl) + b * (1.0 + lam) * p);
-    } else {
-      phi_out = 0.0;
-      dphi_out = c * a * (1.0 - lam) / epsl;
-    }
-  }
-};
+using Surface = pdtilc::Surface;
 
 }  // namespace
 
