@@ -23,7 +23,7 @@ from .exceptions import (
     UnsupportedJointError,
     URDFParseError,
 )
-from .laws import LearningLaw, PDTypeILC
+from .laws import LAWS, ArimotoILC, ComputedTorque, LearningLaw, PDFeedback, PDTypeILC, QFilter, register_law
 from .learning import paper_initial_states, run_ilc
 from .metrics import TrialMetrics
 from .reference import Reference, SinusoidReference
@@ -35,6 +35,12 @@ from .surface import PredefinedTimeSurface
 __version__ = "0.1.0"
 
 __all__ = [
+    "LAWS",
+    "ArimotoILC",
+    "ComputedTorque",
+    "PDFeedback",
+    "QFilter",
+    "register_law",
     "ConfigError",
     "ConvergenceConditionWarning",
     "DivergenceError",

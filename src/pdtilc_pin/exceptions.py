@@ -75,6 +75,10 @@ class DivergenceError(PdtilcError, RuntimeError):
         self.partial = partial
 
 
+class KernelUnavailableError(PdtilcError, RuntimeError):
+    """The compiled kernel is required (``PDTILC_REQUIRE_KERNEL``) but missing or broken."""
+
+
 class PdtilcWarning(UserWarning):
     """Root of pdtilc_pin's warnings."""
 

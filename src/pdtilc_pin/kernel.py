@@ -1,30 +1,29 @@
 """The compiled trial kernel: the RK4 loop of :mod:`pdtilc_pin.simulate` in C++ over Pinocchio.
 
-Built at install time against pip's ``pin`` headers (see setup.py) and called through
-ctypes. The model is handed over joint by joint (type, axis, placement, inertia), so
-the C++ side runs on the very model the Python side loaded, reduced models and
-gravity included. When the kernel is missing or fails its self-check, callers fall
-back to the pure Python simulator, which computes the same thing.
+Built at install time against pip's ``pin`` headers (see setup.py) as a pybind11 extension
+whose arguments are typed and shape-checked. The model is handed over joint by joint (type,
+axis, placement, inertia), so the C++ side runs on the very model the Python side loaded,
+reduced models and gravity included. When the kernel is missing or fails its self-check,
+callers fall back to the numpy simulator, which computes the same thing (set
+``PDTILC_REQUIRE_KERNEL=1`` to make that an error, as CI does).
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
-import importlib.machinery
+import importlib
+import os
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import PdtilcWarning
+from .exceptions import KernelUnavailableError, PdtilcWarning
 
-if TYPE_CHECKING:
-    from .surface import PredefinedTimeSurface
-
-__all__ = ["kernel_status", "load_kernel", "model_arrays", "supports_model"]
+__all__ = ["build_kernel", "kernel_status", "load_kernel", "model_arrays", "supports_model"]
 
 _JOINT_CODES = {
     "JointModelRX": 0,
@@ -36,56 +35,35 @@ _JOINT_CODES = {
     "JointModelPZ": 6,
     "JointModelPrismaticUnaligned": 7,
 }
-
-_D = ctypes.POINTER(ctypes.c_double)
-_I = ctypes.POINTER(ctypes.c_int)
-_MODEL_ARGS: list[Any] = [ctypes.c_int, _I, _I, _D, _D, _D, _D]
-
-
-def _library_path() -> Path | None:
-    here = Path(__file__).resolve().parent
-    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
-        candidate = here / f"_trial_kernel{suffix}"
-        if candidate.is_file():
-            return candidate
-    return None
+"""Pinocchio joint types the kernel rebuilds → their codes in trial_kernel.cpp."""
 
 
 @functools.lru_cache(maxsize=1)
-def _load() -> tuple[ctypes.CDLL | None, str]:
-    path = _library_path()
-    if path is None:
-        return None, "the compiled kernel was not built at install time"
+def _load() -> tuple[Any, str]:
+    """(the extension module, "") or (None, why it is unavailable)."""
     # The kernel needs libpinocchio_default from the pin that is imported here; loading it
     # by absolute path first makes the dynamic loader reuse it whatever the kernel's RUNPATH.
     pin_lib = Path(pin.__file__).resolve().parents[3] / "libpinocchio_default.so"
     try:
         if pin_lib.is_file():
             ctypes.CDLL(str(pin_lib), mode=ctypes.RTLD_GLOBAL)
-        lib = ctypes.CDLL(str(path))
-    except OSError as err:
-        return None, f"the compiled kernel {path.name} does not load ({err})"
-    lib.pdtilc_run_trial.restype = ctypes.c_int
-    # model, n, steps, dt, 9 input arrays, 6 surface scalars, x0, bound, 10 output arrays
-    lib.pdtilc_run_trial.argtypes = [
-        *_MODEL_ARGS, ctypes.c_int, ctypes.c_int, ctypes.c_double, *[_D] * 9, *[ctypes.c_double] * 6,
-        _D, ctypes.c_double, *[_D] * 10,
-    ]  # fmt: skip
-    lib.pdtilc_bare_calls.restype = ctypes.c_double
-    lib.pdtilc_bare_calls.argtypes = [*_MODEL_ARGS, ctypes.c_int, _D, _D, ctypes.c_int]
-    reason = _self_check(lib)
-    return (lib, "") if reason is None else (None, reason)
+        module = importlib.import_module("pdtilc_pin._trial_kernel")
+    except ModuleNotFoundError:
+        return None, "the compiled kernel was not built at install time"
+    except (ImportError, OSError) as err:
+        return None, f"the compiled kernel does not load ({err})"
+    reason = _self_check(module)
+    return (module, "") if reason is None else (None, reason)
 
 
-def _self_check(lib: ctypes.CDLL) -> str | None:
+def _self_check(module: Any) -> str | None:
     """Compare one crba + nonLinearEffects of the kernel with Python's Pinocchio."""
     model = pin.buildSampleModelManipulator()
     if not supports_model(model):
         return None
     q = np.linspace(0.1, 0.7, model.nq)
     v = np.linspace(-0.5, 0.5, model.nv)
-    arrays = model_arrays(model)
-    got = lib.pdtilc_bare_calls(*_model_call_args(arrays), model.nv, _ptr(q), _ptr(v), 1)
+    got = build_kernel(module, model).bare_calls(q, v, 1)
     q1 = q.copy()
     q1[0] += 1e-9
     data = model.createData()
@@ -95,18 +73,24 @@ def _self_check(lib: ctypes.CDLL) -> str | None:
     return None
 
 
-def load_kernel() -> ctypes.CDLL | None:
-    """The loaded kernel, or None (with a one-time :class:`PdtilcWarning` saying why)."""
-    lib, reason = _load()
-    if lib is None:
+def load_kernel() -> Any:
+    """The loaded extension module, or None (with a one-time :class:`PdtilcWarning` saying why).
+
+    With ``PDTILC_REQUIRE_KERNEL`` set in the environment a missing kernel raises
+    :class:`KernelUnavailableError` instead.
+    """
+    module, reason = _load()
+    if module is None:
+        if os.environ.get("PDTILC_REQUIRE_KERNEL"):
+            raise KernelUnavailableError(f"PDTILC_REQUIRE_KERNEL is set but {reason}")
         _warn_once(reason)
-    return lib
+    return module
 
 
 def kernel_status() -> str:
-    """'compiled' or the reason the Python simulator is used."""
-    lib, reason = _load()
-    return "compiled" if lib is not None else reason
+    """'compiled' or the reason the numpy simulator is used."""
+    module, reason = _load()
+    return "compiled" if module is not None else reason
 
 
 @functools.lru_cache(maxsize=1)
@@ -115,6 +99,12 @@ def _warn_once(reason: str) -> None:
         PdtilcWarning(f"pdtilc_pin: {reason}; using the pure Python simulator (same results, about 40× slower)"),
         stacklevel=3,
     )
+
+
+def build_kernel(module: Any, model: pin.Model) -> Any:
+    """A ``Kernel`` of the extension for this model (its own C++ Pinocchio model, built once)."""
+    a = model_arrays(model)
+    return module.Kernel(a["parents"], a["types"], a["axes"], a["placements"], a["inertias"], a["gravity"])
 
 
 def supports_model(model: pin.Model) -> bool:
@@ -161,76 +151,3 @@ def model_arrays(model: pin.Model) -> dict[str, np.ndarray]:
         "gravity": gravity,
         "njoints": np.array(nj),
     }
-
-
-def _ptr(arr: np.ndarray) -> Any:
-    if arr.dtype == np.intc:
-        return arr.ctypes.data_as(_I)
-    return arr.ctypes.data_as(_D)
-
-
-def _model_call_args(arrays: dict[str, np.ndarray]) -> list[object]:
-    return [
-        int(arrays["njoints"]),
-        _ptr(arrays["parents"]),
-        _ptr(arrays["types"]),
-        _ptr(arrays["axes"]),
-        _ptr(arrays["placements"]),
-        _ptr(arrays["inertias"]),
-        _ptr(arrays["gravity"]),
-    ]
-
-
-def run_trial_kernel(
-    lib: ctypes.CDLL,
-    arrays: dict[str, np.ndarray],
-    *,
-    n: int,
-    steps: int,
-    dt: float,
-    qd: np.ndarray,
-    vd: np.ndarray,
-    ad: np.ndarray,
-    decay: np.ndarray,
-    u_half: np.ndarray,
-    d_half: np.ndarray,
-    H1: np.ndarray,
-    H2: np.ndarray,
-    surface: PredefinedTimeSurface,
-    x0: np.ndarray,
-    bound: float,
-) -> tuple[int, float, dict[str, np.ndarray]]:
-    """Run one trial in C++; returns (status, fail_time, arrays on the sample grid).
-
-    status: 0 done, 1 diverged at fail_time, 2 M − H2 singular at fail_time. The kernel
-    computes S0 itself (returned as ``out["s0"]``) so that S(0) = 0 exactly.
-    """
-    s0_out = np.zeros(n)
-    inputs = [np.ascontiguousarray(x, dtype=float) for x in (qd, vd, ad, decay, u_half, d_half, s0_out, H1, H2, x0)]
-    inputs[6] = s0_out  # written by the kernel
-    out: dict[str, np.ndarray] = {
-        name: np.zeros((steps + 1, n)) for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    }
-    mass = np.zeros((steps + 1, n, n))
-    fail = np.zeros(1)
-    status = lib.pdtilc_run_trial(
-        *_model_call_args(arrays),
-        n,
-        steps,
-        dt,
-        *(_ptr(x) for x in inputs[:9]),
-        surface.c,
-        surface.a,
-        surface.b,
-        surface.lam,
-        surface.alpha,
-        surface.eps,
-        _ptr(inputs[9]),
-        bound,
-        *(_ptr(out[k]) for k in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")),
-        _ptr(mass),
-        _ptr(fail),
-    )
-    out["mass"] = mass
-    out["s0"] = s0_out
-    return int(status), float(fail[0]), out

@@ -1,7 +1,8 @@
 """A learning run: trials in sequence, each starting from its own initial state.
 
-Trial k+1 is driven by the closed-loop law with the memory u_k, the torque applied
-at each sample of trial k (u_0 ≡ 0). Initial states default to the paper's
+Trial k+1 is driven by the law's feedback with the memory u_k; between trials the law's
+update turns trial k into u_{k+1} (for the paper's law: the torque applied at each sample
+of trial k; u_0 ≡ 0). Initial states default to the paper's
 ``x0 = (rand(2n) − 0.5)·10``, drawn with ``numpy.random.default_rng(seed)``.
 """
 
@@ -74,6 +75,7 @@ def run_ilc(
     settle_tol: float = DEFAULT_SETTLE_TOL,
     transient_s: float = DEFAULT_TRANSIENT_S,
     engine: str = "auto",
+    resume: ILCResult | None = None,
 ) -> ILCResult:
     """Run ``trials`` learning trials of ``duration`` seconds and return an :class:`ILCResult`.
 
@@ -85,6 +87,10 @@ def run_ilc(
             printer, or None/False for silence.
         engine: ``"auto"`` (the compiled kernel where it applies), ``"compiled"`` or
             ``"python"`` (the reference implementation); both give the same trials.
+        resume: a partial result of this very run (same robot, law, reference, initial
+            states): its trials are kept as trials 1..m and the run continues with trial
+            m + 1, the memory rebuilt by replaying the law's update over the saved trials,
+            so the continued run is bit-identical to an uninterrupted one.
 
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
@@ -122,8 +128,13 @@ def run_ilc(
         disturbance=disturbance,
         seed=seed if initial_states is None else None,
     )
-    memory = None
-    for k in range(1, int(trials) + 1):
+    memory = np.zeros((grid.steps + 1, n))
+    first = 1
+    if resume is not None:
+        first = _resume_into(result, resume, x0s, trials)
+        for trial in result.trials:
+            memory = law.next_memory(memory, trial)
+    for k in range(first, int(trials) + 1):
         try:
             trial = simulate_trial(
                 robot,
@@ -146,14 +157,31 @@ def run_ilc(
             where = int(np.argmax(trial.rho >= 1.0))
             warnings.warn(
                 ConvergenceConditionWarning(
-                    f"trial {k}: ρ((I − M⁻¹·H2)⁻¹) = {trial.rho[where]:.4g} ≥ 1 at t = {trial.t[where]:.4g} s "
-                    f"(max {metrics.rho_max:.4g} along the trial); Theorem 3's convergence condition fails: "
-                    "raise H2 (ρ < 1 needs every eigenvalue of M⁻¹·H2 above 2)"
+                    f"trial {k}: {law.rho_label} = {trial.rho[where]:.4g} ≥ 1 at t = {trial.t[where]:.4g} s "
+                    f"(max {metrics.rho_max:.4g} along the trial); the {law.name or type(law).__name__} law's "
+                    f"convergence condition fails: {law.convergence_hint()}"
                 ),
                 stacklevel=2,
             )
         result.append(trial, metrics)
-        memory = trial.u
+        memory = law.next_memory(memory, trial)
         if progress:
             progress(k, int(trials), result)
     return result
+
+
+def _resume_into(result: ILCResult, resume: ILCResult, x0s: np.ndarray, trials: int) -> int:
+    """Copy the finished trials of ``resume`` into ``result``; the index of the next trial."""
+    if len(resume) > trials:
+        raise ParameterError(f"resume holds {len(resume)} trials; this run has only {trials}")
+    for key in ("robot", "joint_names", "surface", "law", "dt", "duration", "reference", "disturbance"):
+        if resume.meta.get(key) != result.meta.get(key):
+            raise ParameterError(
+                f"cannot resume: the saved run's {key} ({resume.meta.get(key)!r}) differs from this run's "
+                f"({result.meta.get(key)!r})"
+            )
+    for k, (trial, metrics) in enumerate(zip(resume.trials, resume.metrics), start=1):
+        if not np.array_equal(trial.x0, x0s[k - 1]):
+            raise ParameterError(f"cannot resume: trial {k} of the saved run started from another initial state")
+        result.append(trial, metrics)
+    return len(resume) + 1

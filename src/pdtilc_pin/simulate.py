@@ -1,19 +1,23 @@
-"""One learning trial: fixed-step RK4 of the arm under the closed-loop learning law.
+"""One learning trial: fixed-step RK4 of the arm under a learning law's feedback.
 
 At every integrator stage, with e = q − q_d and w = S0·exp(−α·t)::
 
-    S      = ė + φ(e) − w
-    u0     = u_k(t) + H1·S + H2·(−q̈_d + φ'(e)·ė + α·w)
-    (M(q) − H2)·q̈ = u0 + d − h(q, q̇)          (the algebraic loop, solved exactly)
-    u      = u0 + H2·q̈
+    S      = ė + φ(e) − w,      R = −q̈_d + φ'(e)·ė + α·w      (Ṡ = q̈ + R)
+    u0     = law.feedback(u_k(t), signals)                      (the law's feedback, u = u0 + K·q̈)
+    (M(q) − K)·q̈ = u0 + d − h(q, q̇)          (the algebraic loop, solved exactly)
+    u      = u0 + K·q̈
 
-The controller uses only measured q, q̇, q̈; M and h belong to the true plant.
-u_k is stored on the sample grid and interpolated linearly inside a step; the u
-applied at each grid point becomes the next trial's memory.
+For the paper's law u0 = u_k + H1·S + H2·R and K = H2. The controller uses only measured
+q, q̇, q̈; M and h belong to the true plant. A diagonal K is folded into the
+articulated-body algorithm as the armature −diag(K) (the same O(n) solve as the compiled
+kernel). u_k is stored on the sample grid and interpolated linearly inside a step; the
+law's update turns the finished trial into the next memory (:mod:`pdtilc_pin.learning`).
 """
 
 from __future__ import annotations
 
+import functools
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -23,8 +27,8 @@ import pinocchio as pin
 
 from . import kernel
 from .disturbance import check_state_disturbance, depends_on_state, sample_disturbance
-from .exceptions import DivergenceError, ParameterError, ShapeError
-from .laws import LearningLaw, PDTypeILC
+from .exceptions import DivergenceError, ParameterError, PdtilcWarning, ShapeError
+from .laws import FeedbackForm, LearningLaw, Signals
 from .reference import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
@@ -121,7 +125,7 @@ def simulate_trial(
     Args:
         engine: ``"auto"`` (compiled kernel when it applies), ``"compiled"`` or ``"python"``.
             Both compute the same trial; the Python one is the reference implementation
-            and also serves user-defined laws and state-dependent disturbances.
+            and also serves laws without a generic form and state-dependent disturbances.
 
     Raises:
         DivergenceError: the state turned non-finite or left ``divergence_bound``
@@ -159,8 +163,9 @@ def simulate_trial(
     inputs = _StageInputs(half, qd, vd, ad, surface.decay(half), u_half, d_half, s0)
 
     lib, why_not = _compiled_engine(engine, robot, law, state_dist)
-    if lib is not None:
-        out = _run_compiled(lib, robot, surface, law, inputs, x0, grid, divergence_bound, trial_index)
+    form = law.form()
+    if lib is not None and form is not None:
+        out = _run_compiled(lib, robot, surface, form, inputs, x0, grid, divergence_bound, trial_index)
     else:
         if engine == "compiled":
             raise ParameterError(f"engine='compiled' cannot run this trial: {why_not}")
@@ -187,11 +192,17 @@ class _StageInputs:
 
 
 def _compiled_engine(engine: str, robot: Robot, law: LearningLaw, state_dist: bool) -> tuple[Any, str]:
-    """(kernel, "") when the compiled kernel can run this trial, else (None, reason)."""
+    """(kernel module, "") when the compiled kernel can run this trial, else (None, reason)."""
     if engine == "python":
         return None, "engine='python' was asked for"
-    if not (isinstance(law, PDTypeILC) and type(law).affine_input is PDTypeILC.affine_input):
-        return None, f"the kernel implements PDTypeILC only, not {type(law).__name__}"
+    if law.form() is None:
+        reason = (
+            f"the law {type(law).__qualname__} has no generic feedback form (it overrides feedback()); "
+            "the kernel runs laws that implement form()"
+        )
+        if engine == "auto":
+            _warn_python_law(type(law).__qualname__, reason)
+        return None, reason
     if state_dist:
         return None, "the kernel takes time-only disturbances d(t), not d(t, q, v)"
     if not kernel.supports_model(robot.model):
@@ -202,48 +213,59 @@ def _compiled_engine(engine: str, robot: Robot, law: LearningLaw, state_dist: bo
     return lib, ""
 
 
+@functools.cache
+def _warn_python_law(name: str, reason: str) -> None:
+    warnings.warn(
+        PdtilcWarning(f"{reason}: it runs on the numpy engine, about 25–40× slower than the compiled kernel"),
+        stacklevel=4,
+    )
+
+
 def _run_compiled(
     lib: Any,
     robot: Robot,
     surface: PredefinedTimeSurface,
-    law: LearningLaw,
+    form: FeedbackForm,
     inputs: _StageInputs,
     x0: np.ndarray,
     grid: TimeGrid,
     bound: float,
     trial_index: int,
 ) -> dict[str, np.ndarray]:
-    assert isinstance(law, PDTypeILC) and inputs.disturbance is not None  # checked by _compiled_engine
-    status, fail_time, out = kernel.run_trial_kernel(
-        lib,
-        kernel.model_arrays(robot.model),
-        n=robot.nv,
+    assert inputs.disturbance is not None  # time-only: sampled up front (checked by _compiled_engine)
+    status, fail_time, out = kernel.build_kernel(lib, robot.model).run_ideal(
+        inputs.qd,
+        inputs.vd,
+        inputs.ad,
+        inputs.decay,
+        inputs.u_memory,
+        inputs.disturbance,
+        **form.matrices(),
+        model_term=form.model,
+        surface=(surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps),
+        x0=x0,
         steps=grid.steps,
         dt=grid.dt,
-        qd=inputs.qd,
-        vd=inputs.vd,
-        ad=inputs.ad,
-        decay=inputs.decay,
-        u_half=inputs.u_memory,
-        d_half=inputs.disturbance,
-        H1=law.H1,
-        H2=law.H2,
-        surface=surface,
-        x0=x0,
         bound=bound,
     )
     if status == 1:
         i = int(round(fail_time / grid.dt))
         raise _divergence(trial_index, fail_time, out["q"][i], out["v"][i], bound)
     if status == 2:
-        raise DivergenceError(
-            f"trial {trial_index}: M(q) − H2 is singular at t = {fail_time:.6g} s", trial=trial_index, time=fail_time
-        )
+        raise _singular(trial_index, fail_time, "")
     if status != 0:
         raise DivergenceError(
             f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
         )
-    return out
+    return dict(out)
+
+
+def _singular(trial_index: int, t_fail: float, detail: str) -> DivergenceError:
+    return DivergenceError(
+        f"trial {trial_index}: M(q) − K is singular (K the law's acceleration gain) at t = {t_fail:.6g} s{detail}",
+        trial=trial_index,
+        time=float(t_fail),
+    )
 
 
 def _divergence(trial_index: int, t_fail: float, q: np.ndarray, v: np.ndarray, bound: float) -> DivergenceError:
@@ -279,54 +301,61 @@ def _run_python(
         inputs.s0,
     )
     model, data = robot.model, robot.data
-    K = law.acceleration_gain
-    c, a, b, lam, alpha, eps = surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps
+    K = np.asarray(law.acceleration_gain, dtype=float)
+    # A diagonal K: (M − K)·q̈ = τ − h is ABA with armature −diag(K), as in the kernel.
+    solve_model = None
+    if not np.any(K - np.diag(np.diag(K))):
+        solve_model = model.copy()
+        solve_model.armature = -np.diag(K).copy()
+        solve_data = solve_model.createData()
+    alpha = surface.alpha
 
     def stage(q: np.ndarray, v: np.ndarray, j: int) -> tuple[np.ndarray, ...]:
         e = q - qd[j]
         ed = v - vd[j]
-        ae = np.abs(e)
-        phi = c * np.sign(e) * (a * ae ** (1.0 - lam) + b * ae ** (1.0 + lam))
-        dphi = c * (a * (1.0 - lam) * np.maximum(ae, eps) ** (-lam) + b * (1.0 + lam) * ae**lam)
         w = s0 * decay[j]
-        s = ed + phi - w
-        sdot_rest = -ad[j] + dphi * ed + alpha * w
-        u0 = law.affine_input(u_half[j], s, sdot_rest)
+        s = ed + surface.phi(e) - w
+        rest = -ad[j] + surface.dphi(e) * ed + alpha * w
         m = pin.crba(model, data, q)
         m = np.triu(m) + np.triu(m, 1).T
-        h = pin.nonLinearEffects(model, data, q, v)
+        h = pin.nonLinearEffects(model, data, q, v).copy()
+        sig = Signals(half[j], q, v, qd[j], vd[j], ad[j], e, ed, s, rest, m, h)
+        u0 = np.asarray(law.feedback(u_half[j], sig), dtype=float)
         if state_disturbance is not None:
             dist = check_state_disturbance(state_disturbance(half[j], q, v), n, state_disturbance)
         else:
             assert d_half is not None  # sampled up front for a time-only disturbance
             dist = d_half[j]
-        qdd = np.linalg.solve(m - K, u0 + dist - h)
-        return qdd, u0 + K @ qdd, e, ed, s, sdot_rest + qdd, m
+        if solve_model is not None:
+            qdd = pin.aba(solve_model, solve_data, q, v, u0 + dist).copy()
+        else:
+            qdd = np.linalg.solve(m - K, u0 + dist - h)
+        return qdd, u0 + K @ qdd, e, ed, s, rest + qdd, m
 
     names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    out: dict[str, np.ndarray] = {name: np.empty((steps + 1, n)) for name in names}
-    mass = np.empty((steps + 1, n, n))
+    out: dict[str, np.ndarray] = {name: np.zeros((steps + 1, n)) for name in names}
+    mass = np.zeros((steps + 1, n, n))
     q, v = x0[:n].copy(), x0[n:].copy()
+
+    def guarded(q: np.ndarray, v: np.ndarray, j: int) -> tuple[np.ndarray, ...]:
+        try:
+            return stage(q, v, j)
+        except np.linalg.LinAlgError as err:
+            raise _singular(trial_index, float(half[j]), f" ({err})") from err
+
     for i in range(steps + 1):
         j = 2 * i
-        try:
-            a1, u, e, ed, s, sd, mass[i] = stage(q, v, j)
-        except np.linalg.LinAlgError as err:
-            raise DivergenceError(
-                f"trial {trial_index}: M(q) − H2 is singular at t = {half[j]:.6g} s ({err})",
-                trial=trial_index,
-                time=float(half[j]),
-            ) from err
+        a1, u, e, ed, s, sd, mass[i] = guarded(q, v, j)
         for name, value in zip(names, (q, v, a1, u, e, ed, s, sd)):
             out[name][i] = value
         if i == steps:
             break
         v2 = v + 0.5 * dt * a1
-        a2 = stage(q + 0.5 * dt * v, v2, j + 1)[0]
+        a2 = guarded(q + 0.5 * dt * v, v2, j + 1)[0]
         v3 = v + 0.5 * dt * a2
-        a3 = stage(q + 0.5 * dt * v2, v3, j + 1)[0]
+        a3 = guarded(q + 0.5 * dt * v2, v3, j + 1)[0]
         v4 = v + dt * a3
-        a4 = stage(q + dt * v3, v4, j + 2)[0]
+        a4 = guarded(q + dt * v3, v4, j + 2)[0]
         q = q + dt / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
         v = v + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or max(np.abs(q).max(), np.abs(v).max()) > bound:
@@ -336,8 +365,8 @@ def _run_python(
 
 
 def _rho_along(law: LearningLaw, mass: np.ndarray) -> np.ndarray:
-    """ρ((I − M⁻¹·H2)⁻¹) at each sample from the stacked M(q_i) (NaN for laws without ρ)."""
-    rho_fn = getattr(law, "rho", None)
-    if rho_fn is None:
+    """The law's contraction factor (ρ((I − M⁻¹·H2)⁻¹) for the paper's) at each sample (NaN if none)."""
+    rho = law.rho(np.linalg.inv(mass))
+    if rho is None:
         return np.full(len(mass), np.nan)
-    return np.asarray(rho_fn(np.linalg.inv(mass)), dtype=float)
+    return np.asarray(rho, dtype=float)

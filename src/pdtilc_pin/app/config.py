@@ -19,11 +19,13 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from ..exceptions import ConfigError
+from ..laws import LAWS, PDTypeILC, get_law
+from ..laws.base import ParamSpec
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -163,10 +165,10 @@ class ExperimentConfig:
     alpha: float = 100.0
     t_delta: float | None = None
     eps: float = 1e-9
-    H1: Any = None
-    H2: Any = None
-    margin: float = 25.0
-    rate: float = 2.0
+    law_type: str = "paper"
+    law_params: dict[str, Any] = field(default_factory=dict)
+    law_path: str = "law"
+    law_tables: dict[str, dict[str, Any]] = field(default_factory=dict)
     trials: int = 5
     duration: float = 10.0
     dt: float = 1e-3
@@ -197,10 +199,15 @@ class ExperimentConfig:
         """Where results go: ``[output] dir`` or ``results/<robot name>``."""
         return Path(self.out) if self.out else Path("results") / Path(self.robot).stem
 
+    def for_law(self, name: str) -> ExperimentConfig:
+        """The same experiment with law ``name``: its parameters from [law] or [law.<name>], else defaults."""
+        get_law(name, path="--laws")
+        if name == self.law_type:
+            return self
+        return replace(self, law_type=name, law_params=dict(self.law_tables.get(name, {})), law_path=f"law.{name}")
+
     def with_overrides(self, **changes: Any) -> ExperimentConfig:
         """A copy with command-line overrides (None values are ignored), re-validated."""
-        from dataclasses import replace
-
         updated = replace(self, **{k: v for k, v in changes.items() if v is not None})
         _check_consistency(updated)
         return updated
@@ -210,7 +217,8 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "robot": ("source", "locked_joints", "gravity"),
     "reference": ("preset", "amplitude", "omega", "phase", "offset", "amplitude_fraction", "speed_fraction"),
     "surface": ("Ts", "lam", "a", "b", "alpha", "t_delta", "eps"),
-    "gains": ("H1", "H2", "margin", "rate"),
+    "gains": tuple(PDTypeILC.config_keys),
+    "law": ("type", *dict.fromkeys(k for cls in LAWS.values() for k in cls.config_keys), *LAWS),
     "run": ("trials", "duration", "dt", "seed", "engine"),
     "initial_state": ("mode", "position_fraction", "velocity_fraction", "spread", "states"),
     "disturbance": ("type", "amplitude", "omega", "offset"),
@@ -241,9 +249,10 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
             raise ConfigError(
                 f"robot.locked_joints must be a list of joint names or a table name = position, got {raw!r}"
             )
-    ref, sur, gains, run, init, dist, out = (
-        s[k] for k in ("reference", "surface", "gains", "run", "initial_state", "disturbance", "output")
+    ref, sur, run, init, dist, out = (
+        s[k] for k in ("reference", "surface", "run", "initial_state", "disturbance", "output")
     )
+    law_type, law_params, law_path, law_tables = _parse_law(s["law"], s["gains"])
     seed = run.table.get("seed", 0)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise ConfigError(f"run.seed must be a non-negative integer, got {seed!r}")
@@ -272,10 +281,10 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         alpha=sur.number("alpha", 100.0, lo=0.0, lo_open=True) or 100.0,
         t_delta=t_delta,
         eps=sur.number("eps", 1e-9, lo=0.0) or 0.0,
-        H1=gains.matrix("H1"),
-        H2=gains.matrix("H2"),
-        margin=gains.number("margin", 25.0, lo=0.5, lo_open=True) or 25.0,
-        rate=gains.number("rate", 2.0, lo=0.0, lo_open=True) or 2.0,
+        law_type=law_type,
+        law_params=law_params,
+        law_path=law_path,
+        law_tables=law_tables,
         trials=run.integer("trials", 5) or 5,
         duration=run.number("duration", 10.0, lo=0.0, lo_open=True) or 10.0,
         dt=run.number("dt", 1e-3, lo=0.0, hi=0.1, lo_open=True) or 1e-3,
@@ -310,13 +319,57 @@ def _check_consistency(c: ExperimentConfig) -> None:
         raise ConfigError(
             f"initial_state.states has {len(c.initial_states)} rows; run.trials = {c.trials} needs one per trial"
         )
-    if (c.H1 is None) != (c.H2 is None):
-        raise ConfigError("gains.H1 and gains.H2 go together: give both, or neither to derive them")
+    if c.law_path == "gains" and c.law_type != PDTypeILC.name:
+        raise ConfigError(f"[gains] holds the paper law's gains; law.type = {c.law_type!r} takes its own in [law]")
     if c.disturbance == "sinusoid" and c.disturbance_amplitude is None:
         raise ConfigError("disturbance.type = 'sinusoid' needs disturbance.amplitude [N·m]")
     steps = c.duration / c.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ConfigError(f"run.duration = {c.duration!r} s must be a whole number of run.dt = {c.dt!r} s steps")
+
+
+def _law_value(section: _Section, key: str, spec: ParamSpec) -> Any:
+    """One law parameter, type-checked as its spec says (ranges against the robot come later)."""
+    if spec.kind == "gain":
+        return section.matrix(key)
+    if spec.kind == "integer":
+        return section.integer(key, None, lo=int(spec.lo))
+    return section.number(key, None, lo=spec.lo, hi=spec.hi if math.isfinite(spec.hi) else None, lo_open=spec.lo_open)
+
+
+def _law_params(section: _Section, keys: dict[str, ParamSpec], name: str) -> dict[str, Any]:
+    unknown = sorted(k for k in section.table if k not in keys and k != "type" and k not in LAWS)
+    if unknown:
+        raise ConfigError(
+            f"unknown key {section.path(unknown[0])} for law {name!r}; its keys are: {', '.join(keys) or '(none)'}"
+        )
+    params = {k: _law_value(section, k, spec) for k, spec in keys.items() if section.has(k)}
+    LAWS[name].check_params(params, section.name)
+    return params
+
+
+def _parse_law(law: _Section, gains: _Section) -> tuple[str, dict[str, Any], str, dict[str, dict[str, Any]]]:
+    """([law] type, its parameters, the section they came from, per-law tables [law.<name>])."""
+    name = law.string("type", PDTypeILC.name) or PDTypeILC.name
+    cls = get_law(name, path=law.path("type"))
+    tables: dict[str, dict[str, Any]] = {}
+    for other in LAWS:
+        if law.has(other):
+            sub = _Section(law.path(other), law.table[other], ("type", *LAWS[other].config_keys))
+            tables[other] = _law_params(sub, LAWS[other].config_keys, other)
+    params = _law_params(law, cls.config_keys, name)
+    if gains.table:
+        if params or name != PDTypeILC.name:
+            raise ConfigError(
+                "[gains] is the legacy place of the paper law's gains; give them in [law] (type = 'paper') "
+                f"or in [gains], not both (law.type = {name!r})"
+            )
+        return name, _law_params(gains, PDTypeILC.config_keys, PDTypeILC.name), "gains", tables
+    if name in tables:
+        if params:
+            raise ConfigError(f"law {name!r} has parameters both in [law] and in [law.{name}]: keep one")
+        params = tables[name]
+    return name, params, "law", tables
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..defaults import default_gains, default_initial_states, default_reference
+from ..defaults import default_initial_states, default_reference
 from ..disturbance import SinusoidDisturbance, paper_disturbance
-from ..exceptions import ConfigError, PdtilcError, ShapeError
-from ..laws import PDTypeILC
+from ..exceptions import ConfigError, ShapeError
+from ..laws import LawContext, LearningLaw, law_from_params
 from ..learning import ProgressPrinter, paper_initial_states, run_ilc
 from ..reference import SinusoidReference, sample_reference
 from ..results import ILCResult
@@ -34,7 +34,7 @@ class Experiment:
     robot: Robot
     reference: SinusoidReference
     surface: PredefinedTimeSurface
-    law: PDTypeILC
+    law: LearningLaw
     initial_states: np.ndarray
     disturbance: Callable[..., object] | None
     notes: list[str] = field(default_factory=list)
@@ -94,19 +94,11 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             seed=c.seed,
         )
 
-    if c.H1 is not None:
-        try:
-            law = PDTypeILC(c.H1, c.H2)
-        except PdtilcError as err:
-            raise ConfigError(f"gains: {err}") from err
-        if law.n != n:
-            raise ConfigError(f"gains.H1/H2 are sized for {law.n} joints; the robot has {n}")
-    else:
-        law = default_gains(robot, _visited_configurations(reference, x0, c.duration), margin=c.margin, rate=c.rate)
-        notes.append(
-            f"gains derived from M(q) (margin {c.margin:g}, rate {c.rate:g} 1/s): "
-            f"H2 = diag({', '.join(f'{x:.4g}' for x in np.diag(law.H2))}), H1 = {c.rate:g}·H2"
-        )
+    ctx = LawContext(robot, _visited_configurations(reference, x0, c.duration), dt=c.dt)
+    law = law_from_params(c.law_type, c.law_params, ctx, path=c.law_path)
+    if law.n != n:
+        raise ConfigError(f"{c.law_path}: the gains are sized for {law.n} joints; the robot has {n}")
+    notes.extend(ctx.notes)
 
     disturbance: Callable[..., object] | None
     if c.disturbance == "paper":

@@ -1,5 +1,68 @@
-"""Learning laws: the paper's closed-loop PD-type law (and, next, the family beside it)."""
+"""Learning laws: one module per law, one registry (name → class) read by config, CLI, reports, tests.
 
-from .paper import LearningLaw, PDTypeILC, spectral_radius
+Shipped: ``paper`` (:class:`PDTypeILC`), ``arimoto`` (:class:`ArimotoILC`), ``pd``
+(:class:`PDFeedback`), ``computed_torque`` (:class:`ComputedTorque`). A user's law joins the
+registry with :func:`register_law`.
+"""
 
-__all__ = ["LearningLaw", "PDTypeILC", "spectral_radius"]
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+from ..exceptions import ConfigError
+from .arimoto import ArimotoILC
+from .base import FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
+from .computed_torque import ComputedTorque
+from .paper import PDTypeILC, spectral_radius
+from .pd import PDFeedback
+
+__all__ = [
+    "LAWS",
+    "ArimotoILC",
+    "ComputedTorque",
+    "FeedbackForm",
+    "LawContext",
+    "LearningLaw",
+    "PDFeedback",
+    "PDTypeILC",
+    "QFilter",
+    "Signals",
+    "gain_matrix",
+    "get_law",
+    "law_from_params",
+    "register_law",
+    "spectral_radius",
+]
+
+LAWS: dict[str, type[LearningLaw]] = {cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque)}
+"""The registry: ``[law] type`` → law class."""
+
+L = TypeVar("L", bound=type[LearningLaw])
+
+
+def register_law(cls: L) -> L:
+    """Add a user's law class (with a unique ``name`` and a ``from_params``) to the registry."""
+    if not (isinstance(cls, type) and issubclass(cls, LearningLaw)):
+        raise TypeError(f"register_law takes a LearningLaw subclass, got {cls!r}")
+    if not cls.name:
+        raise ValueError(f"{cls.__qualname__} needs a class attribute `name` to be registered")
+    if cls.name in LAWS and LAWS[cls.name] is not cls:
+        raise ValueError(f"a law named {cls.name!r} is already registered ({LAWS[cls.name].__qualname__})")
+    LAWS[cls.name] = cls
+    return cls
+
+
+def get_law(name: str, *, path: str = "law.type") -> type[LearningLaw]:
+    """The registered class called ``name``; an unknown name's error lists the registry."""
+    try:
+        return LAWS[name]
+    except (KeyError, TypeError):
+        raise ConfigError(
+            f"{path} = {name!r} is not a registered law; registered laws are: {', '.join(LAWS)}"
+        ) from None
+
+
+def law_from_params(name: str, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> LearningLaw:
+    """Build the law ``name`` from its config table (parameters checked with key paths)."""
+    return get_law(name, path=f"{path}.type").from_params(params, ctx, path=path)

@@ -1,100 +1,116 @@
-"""Learning laws, and Theorem 3's convergence check.
+"""The paper's law (eq. 20): closed-loop predefined-time PD-type ILC on the surface S.
 
-A learning law maps the memory ``u_k`` and the current trial's surface to the
-input ``u_{k+1}``. A closed-loop law may depend on q̈ through Ṡ; it is written as
-``u = u0 + K·q̈`` with ``K`` the law's :attr:`acceleration_gain`, so the simulator can
-solve the algebraic loop ``(M − K)·q̈ = u0 + d − h`` exactly.
+    u_{k+1}(t) = u_k(t) + H1·S_{k+1}(t) + H2·Ṡ_{k+1}(t),      u_0 ≡ 0
+
+Closed loop: S and Ṡ = q̈ + R are those of the trial being run, so the feedback is
+``u = u_k + H1·S + H2·R + H2·q̈`` (acceleration gain K = H2) and the next memory is the
+torque applied. Theorem 3's convergence condition: ρ((I − B·H2)⁻¹) < 1 with B = M⁻¹(q).
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..exceptions import ParameterError, ShapeError
+from ..exceptions import ShapeError
+from .base import (
+    GAIN,
+    POSITIVE,
+    Q_FILTER_SPECS,
+    FeedbackForm,
+    LawContext,
+    LearningLaw,
+    Params,
+    ParamSpec,
+    QFilter,
+    gain_matrix,
+)
 
-__all__ = ["LearningLaw", "PDTypeILC", "spectral_radius"]
+if TYPE_CHECKING:
+    from ..simulate import Trial
 
-
-def _gain_matrix(value: Any, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 1:
-        arr = np.diag(arr)
-    if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
-        raise ShapeError(f"gain {name} must be a vector (diagonal) or a square n×n matrix, got shape {np.shape(value)}")
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(f"gain {name} must be finite, got {arr.tolist()}")
-    if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
-        raise ParameterError(f"gain {name} must be symmetric, got {arr.tolist()}")
-    eig = np.linalg.eigvalsh(arr)
-    if eig.min() <= 0.0:
-        raise ParameterError(
-            f"gain {name} must be positive definite; its smallest eigenvalue is {eig.min():.6g} (gain {arr.tolist()})"
-        )
-    return arr
-
-
-class LearningLaw(ABC):
-    """Base class: ``u = affine_input(...) + acceleration_gain·q̈``."""
-
-    @property
-    @abstractmethod
-    def n(self) -> int:
-        """Number of joints the law is sized for."""
-
-    @property
-    @abstractmethod
-    def acceleration_gain(self) -> np.ndarray:
-        """K in u = u0 + K·q̈ [N·m·s²/rad] (zero for a law blind to q̈)."""
-
-    @abstractmethod
-    def affine_input(self, u_memory: np.ndarray, s: np.ndarray, sdot_rest: np.ndarray) -> np.ndarray:
-        """u0 [N·m] from the memory u_k(t), S(t) and Ṡ(t) − q̈(t)."""
-
-    def to_dict(self) -> dict[str, object]:
-        """Parameters for saved metadata."""
-        return {"type": type(self).__name__}
+__all__ = ["PDTypeILC", "spectral_radius"]
 
 
 class PDTypeILC(LearningLaw):
     """Closed-loop PD-type law (paper eq. 20): u_{k+1} = u_k + H1·S_{k+1} + H2·Ṡ_{k+1}, u_0 ≡ 0.
 
     Args:
-        H1: proportional gain [N·m·s/rad], a vector (diagonal) or a symmetric positive
+        H1: proportional gain on S [N·m·s/rad], a vector (diagonal) or a symmetric positive
             definite n×n matrix.
-        H2: derivative gain [N·m·s²/rad], same form.
+        H2: derivative gain on Ṡ [N·m·s²/rad], same form.
+        q_filter: optional zero-phase Q-filter on the stored memory.
+
+    Config (``[law] type = "paper"``, or the legacy ``[gains]`` table): ``H1``, ``H2``, or
+    neither to derive them from M(q): ``margin`` (every eigenvalue μ of M⁻¹·H2 at least
+    2·margin along the run, default 25) and ``rate`` (H1 = rate·H2 [1/s], default 2).
 
     """
 
-    def __init__(self, H1: Any, H2: Any) -> None:
-        self.H1 = _gain_matrix(H1, "H1")
-        self.H2 = _gain_matrix(H2, "H2")
-        if self.H1.shape != self.H2.shape:
-            raise ShapeError(f"gains H1 {self.H1.shape} and H2 {self.H2.shape} must have the same shape")
+    name = "paper"
+    summary = "the paper's closed-loop predefined-time PD-type ILC, eq. (20)"
+    rho_label = "ρ((I − B·H2)⁻¹)"
+    config_keys = {
+        "H1": GAIN,
+        "H2": GAIN,
+        "margin": ParamSpec("number", lo=0.5, doc="every eigenvalue of M⁻¹·H2 ≥ 2·margin"),
+        "rate": POSITIVE,
+        **Q_FILTER_SPECS,
+    }
+    together = (("H1", "H2"),)
+    exclusive = (("H1", "margin"), ("H1", "rate"))
+    DEFAULT_MARGIN = 25.0
+    DEFAULT_RATE = 2.0
+
+    def __init__(self, H1: Any, H2: Any, *, q_filter: QFilter | None = None) -> None:
+        H1m = gain_matrix(H1, "H1")
+        H2m = gain_matrix(H2, "H2")
+        if H1m.shape != H2m.shape:
+            raise ShapeError(f"gains H1 {H1m.shape} and H2 {H2m.shape} must have the same shape")
+        super().__init__(H1m.shape[0], q_filter)
+        self.H1, self.H2 = H1m, H2m
         # H2^(1/2): ρ is computed from the symmetric H2^(1/2)·M⁻¹·H2^(1/2).
         w, v = np.linalg.eigh(self.H2)
         self._h2_sqrt = (v * np.sqrt(w)) @ v.T
+        zeros = FeedbackForm.zeros(self.n)
+        zeros.update(Gs=self.H1, Gr=self.H2, K=self.H2)
+        self._form = FeedbackForm(**zeros)
 
     @classmethod
     def paper(cls) -> PDTypeILC:
         """Table 2: H1 = diag(1500, 800), H2 = diag(1500, 400)."""
         return cls(H1=[1500.0, 800.0], H2=[1500.0, 400.0])
 
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return int(self.H1.shape[0])
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> PDTypeILC:
+        """Gains from ``H1``/``H2``, or derived from M(q) with ``margin`` and ``rate``."""
+        cls.check_params(params, path)
+        p = Params(params, path, cls.config_keys)
+        n = ctx.robot.nv
+        q_filter = p.q_filter()
+        if p.has("H1"):
+            H1, H2 = p.gain("H1", n), p.gain("H2", n)
+            return cls(H1, H2, q_filter=q_filter)
+        margin = p.number("margin", cls.DEFAULT_MARGIN, lo=0.5)
+        rate = p.number("rate", cls.DEFAULT_RATE)
+        from ..defaults import default_gains
 
-    @property
-    def acceleration_gain(self) -> np.ndarray:
-        """K = H2: the law feeds H2·q̈ back through Ṡ."""
-        return self.H2
+        law = default_gains(ctx.robot, ctx.configurations, margin=margin, rate=rate)
+        ctx.notes.append(
+            f"gains derived from M(q) (margin {margin:g}, rate {rate:g} 1/s): "
+            f"H2 = diag({', '.join(f'{x:.4g}' for x in np.diag(law.H2))}), H1 = {rate:g}·H2"
+        )
+        return cls(law.H1, law.H2, q_filter=q_filter)
 
-    def affine_input(self, u_memory: np.ndarray, s: np.ndarray, sdot_rest: np.ndarray) -> np.ndarray:
-        """u0 = u_k + H1·S + H2·(Ṡ − q̈) [N·m]."""
-        return u_memory + self.H1 @ s + self.H2 @ sdot_rest
+    def form(self) -> FeedbackForm:
+        """Gs = H1, Gr = K = H2: u = u_k + H1·S + H2·(R + q̈)."""
+        return self._form
+
+    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
+        """u_{k+1} = the torque applied in trial k (the closed-loop law's memory)."""
+        return np.array(trial.u, dtype=float)
 
     def rho(self, minv: np.ndarray) -> np.ndarray:
         """ρ((I − M⁻¹·H2)⁻¹) for one M⁻¹ (n×n) or a stack (N×n×n).
@@ -104,12 +120,13 @@ class PDTypeILC(LearningLaw):
         """
         return spectral_radius(minv, self._h2_sqrt)
 
-    def to_dict(self) -> dict[str, object]:
-        """Gains for saved metadata."""
-        return {"type": "PDTypeILC", "H1": self.H1.tolist(), "H2": self.H2.tolist()}
+    def convergence_hint(self) -> str:
+        """Theorem 3 needs every μ = eig(M⁻¹·H2) above 2."""
+        return "raise H2 (ρ < 1 needs every eigenvalue of M⁻¹·H2 above 2)"
 
-    def __repr__(self) -> str:
-        return f"PDTypeILC(H1={self.H1.tolist()}, H2={self.H2.tolist()})"
+    def params(self) -> dict[str, object]:
+        """Gains for saved metadata."""
+        return {"H1": self.H1.tolist(), "H2": self.H2.tolist()}
 
 
 def spectral_radius(minv: np.ndarray, h2_sqrt: np.ndarray) -> np.ndarray:

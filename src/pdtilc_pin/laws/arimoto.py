@@ -1,0 +1,140 @@
+"""Classic open-loop PD-type ILC (Arimoto) with a fixed PD feedback in the loop.
+
+With the classic error ``ε = q_d − q = −e``::
+
+    u_k(t)     = m_k(t) − Kp·e_k(t) − Kd·ė_k(t)                 (feedback inside trial k)
+    m_{k+1}(t) = m_k(t) + Γp·ε_k(t) + Γd·ε̇_k(t)                (update between trials)
+
+The memory m is the learned feedforward torque (m_0 ≡ 0); Γp = 0 gives D-type ILC. The
+classic contraction condition (identical initial states, Arimoto 1984) is
+ρ(I − Γd·B) < 1 with B = M⁻¹(q), i.e. every eigenvalue μ of M⁻¹·Γd in (0, 2). The paper's
+trials start from random states, which this scheme does not correct for: that is the
+comparison the paper invites.
+
+Defaults for any arm: the feedback of :mod:`.pd`; Γd = D/μ_max with D = diag(max M_ii) and
+μ_max the largest eigenvalue of M⁻¹·D along the run (so every μ of M⁻¹·Γd lies in
+(0, 1] and ρ = 1 − μ_min/μ_max), and Γp = rate·Γd with rate = 2 1/s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..exceptions import ShapeError
+from .base import (
+    GAIN,
+    NONNEGATIVE,
+    POSITIVE,
+    Q_FILTER_SPECS,
+    FeedbackForm,
+    LawContext,
+    LearningLaw,
+    Params,
+    QFilter,
+    gain_matrix,
+)
+from .pd import pd_gains
+
+if TYPE_CHECKING:
+    from ..simulate import Trial
+
+__all__ = ["ArimotoILC"]
+
+DEFAULT_RATE = 2.0
+"""Default Γp = rate·Γd [1/s]."""
+
+
+class ArimotoILC(LearningLaw):
+    """Open-loop PD-type ILC m_{k+1} = m_k + Γp·(q_d − q)_k + Γd·(q̇_d − q̇)_k with PD feedback.
+
+    Args:
+        gamma_p: learning gain on the error [N·m/rad] (positive semi-definite; 0 → D-type).
+        gamma_d: learning gain on its rate [N·m·s/rad] (positive definite).
+        Kp, Kd: fixed PD feedback in the loop [N·m/rad], [N·m·s/rad].
+        q_filter: optional zero-phase Q-filter on the memory.
+
+    Config (``[law] type = "arimoto"``): ``gamma_p``, ``gamma_d`` (or ``rate`` to derive
+    them), ``Kp``, ``Kd`` (or ``omega``, ``zeta``), ``q_filter``, ``q_order``.
+
+    """
+
+    name = "arimoto"
+    summary = "classic open-loop PD-type ILC (Arimoto) with a fixed PD feedback in the loop"
+    rho_label = "ρ(I − B·Γd)"
+    config_keys = {
+        "gamma_p": GAIN,
+        "gamma_d": GAIN,
+        "rate": NONNEGATIVE,
+        "Kp": GAIN,
+        "Kd": GAIN,
+        "omega": POSITIVE,
+        "zeta": POSITIVE,
+        **Q_FILTER_SPECS,
+    }
+    together = (("Kp", "Kd"), ("gamma_p", "gamma_d"))
+    exclusive = (("Kp", "omega"), ("Kp", "zeta"), ("gamma_d", "rate"))
+
+    def __init__(self, gamma_p: Any, gamma_d: Any, Kp: Any, Kd: Any, *, q_filter: QFilter | None = None) -> None:
+        self.gamma_p = gain_matrix(gamma_p, "gamma_p", definite=False)
+        self.gamma_d = gain_matrix(gamma_d, "gamma_d")
+        self.Kp, self.Kd = gain_matrix(Kp, "Kp", definite=False), gain_matrix(Kd, "Kd", definite=False)
+        shapes = {m.shape for m in (self.gamma_p, self.gamma_d, self.Kp, self.Kd)}
+        if len(shapes) != 1:
+            raise ShapeError(f"gains gamma_p, gamma_d, Kp, Kd must have one shape, got {sorted(shapes)}")
+        super().__init__(self.gamma_d.shape[0], q_filter)
+        terms = FeedbackForm.zeros(self.n)
+        terms.update(Gp=-self.Kp, Gd=-self.Kd)
+        self._form = FeedbackForm(**terms)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> ArimotoILC:
+        """Learning gains from ``gamma_p``/``gamma_d`` or ``rate``; feedback as for ``pd``."""
+        cls.check_params(params, path)
+        p = Params(params, path, cls.config_keys)
+        n = ctx.robot.nv
+        Kp, Kd = pd_gains(p, ctx)
+        if p.has("gamma_d"):
+            gamma_d = p.gain("gamma_d", n)
+            gamma_p = p.gain("gamma_p", n, definite=False)
+        else:
+            rate = p.number("rate", DEFAULT_RATE, lo=0.0, lo_open=False)
+            masses = ctx.masses()
+            d = masses[:, np.arange(n), np.arange(n)].max(axis=0)
+            scale = 1.0 / np.sqrt(d)
+            # eig(M⁻¹·D) = 1 / eig(D^(−1/2)·M·D^(−1/2)).
+            mu_max = 1.0 / np.linalg.eigvalsh(masses * scale[None, :, None] * scale[None, None, :]).min()
+            gamma_d = np.diag(d / mu_max)
+            gamma_p = rate * gamma_d
+            diag = ", ".join(f"{x:.4g}" for x in np.diag(gamma_d))
+            ctx.notes.append(
+                f"arimoto learning gains derived from M(q): Γd = diag({diag}) "
+                f"(every eigenvalue of M⁻¹·Γd in (0, 1]), Γp = {rate:g}·Γd"
+            )
+        return cls(gamma_p, gamma_d, Kp, Kd, q_filter=p.q_filter())
+
+    def form(self) -> FeedbackForm:
+        """Gp = −Kp, Gd = −Kd on top of the memory."""
+        return self._form
+
+    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
+        """m_{k+1} = m_k − Γp·e_k − Γd·ė_k (e = q − q_d)."""
+        return memory - trial.e @ self.gamma_p.T - trial.edot @ self.gamma_d.T
+
+    def rho(self, minv: np.ndarray) -> np.ndarray:
+        """ρ(I − M⁻¹·Γd) = max |1 − μ| (μ real: M⁻¹·Γd is similar to a symmetric matrix)."""
+        w, v = np.linalg.eigh(self.gamma_d)
+        root = (v * np.sqrt(w)) @ v.T
+        sym = root @ np.asarray(minv, dtype=float) @ root
+        mu = np.linalg.eigvalsh(0.5 * (sym + np.swapaxes(sym, -1, -2)))
+        return np.max(np.abs(1.0 - mu), axis=-1)
+
+    def convergence_hint(self) -> str:
+        """D-type ILC needs every eigenvalue of M⁻¹·Γd in (0, 2)."""
+        return "lower gamma_d (ρ < 1 needs every eigenvalue of M⁻¹·Γd in (0, 2))"
+
+    def params(self) -> dict[str, object]:
+        """Gains for saved metadata."""
+        return {k: getattr(self, k).tolist() for k in ("gamma_p", "gamma_d", "Kp", "Kd")}
