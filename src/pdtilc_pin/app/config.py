@@ -333,7 +333,10 @@ def _law_value(section: _Section, key: str, spec: ParamSpec) -> Any:
     if spec.kind == "gain":
         return section.matrix(key)
     if spec.kind == "integer":
-        return section.integer(key, None, lo=int(spec.lo))
+        value = section.integer(key, None, lo=int(spec.lo))
+        if value is not None and value > spec.hi:
+            raise ConfigError(f"{section.path(key)} must be an integer in [{spec.lo:g}, {spec.hi:g}], got {value!r}")
+        return value
     return section.number(key, None, lo=spec.lo, hi=spec.hi if math.isfinite(spec.hi) else None, lo_open=spec.lo_open)
 
 

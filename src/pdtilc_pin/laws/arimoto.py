@@ -5,15 +5,20 @@ With the classic error ``ε = q_d − q = −e``::
     u_k(t)     = m_k(t) − Kp·e_k(t) − Kd·ė_k(t)                 (feedback inside trial k)
     m_{k+1}(t) = m_k(t) + Γp·ε_k(t) + Γd·ε̇_k(t)                (update between trials)
 
-The memory m is the learned feedforward torque (m_0 ≡ 0); Γp = 0 gives D-type ILC. The
-classic contraction condition (identical initial states, Arimoto 1984) is
-ρ(I − Γd·B) < 1 with B = M⁻¹(q), i.e. every eigenvalue μ of M⁻¹·Γd in (0, 2). The paper's
+The memory m is the learned feedforward torque (m_0 ≡ 0); Γp = 0 gives D-type ILC.
+
+Convergence. Without feedback (Kp = Kd = 0) the classic condition (identical initial
+states, Arimoto 1984) is ρ(I − Γd·B) < 1, B = M⁻¹(q): :meth:`ArimotoILC.rho` reports it.
+With the feedback in the loop and the default Γp = s·Kp, Γd = s·Kd, linearise one joint
+(P = 1/(M·s²), C = Kp + Kd·s): m_{k+1} − m* = (1 − s·PC/(1 + PC))·(m_k − m*), which for
+s = 1 is 1/(1 + PC) and contracts at every frequency iff Kd² > 2·Kp·M, i.e. damping
+ζ > 1/√2 for Kp = ω²·M, Kd = 2ζω·M (the default ζ = 1 holds it); it learns fast where
+the loop gain |PC| is large (low frequencies) and not at all where it vanishes. The paper's
 trials start from random states, which this scheme does not correct for: that is the
 comparison the paper invites.
 
-Defaults for any arm: the feedback of :mod:`.pd`; Γd = D/μ_max with D = diag(max M_ii) and
-μ_max the largest eigenvalue of M⁻¹·D along the run (so every μ of M⁻¹·Γd lies in
-(0, 1] and ρ = 1 − μ_min/μ_max), and Γp = rate·Γd with rate = 2 1/s.
+Defaults for any arm: the feedback of :mod:`.pd` and Γp = s·Kp, Γd = s·Kd with s = 1 (the
+next feedforward is this trial's applied torque: "learning from the feedback").
 """
 
 from __future__ import annotations
@@ -26,7 +31,6 @@ import numpy as np
 from ..exceptions import ShapeError
 from .base import (
     GAIN,
-    NONNEGATIVE,
     POSITIVE,
     Q_FILTER_SPECS,
     FeedbackForm,
@@ -43,8 +47,8 @@ if TYPE_CHECKING:
 
 __all__ = ["ArimotoILC"]
 
-DEFAULT_RATE = 2.0
-"""Default Γp = rate·Γd [1/s]."""
+DEFAULT_SCALE = 1.0
+"""Default learning gains Γp = s·Kp, Γd = s·Kd."""
 
 
 class ArimotoILC(LearningLaw):
@@ -56,8 +60,8 @@ class ArimotoILC(LearningLaw):
         Kp, Kd: fixed PD feedback in the loop [N·m/rad], [N·m·s/rad].
         q_filter: optional zero-phase Q-filter on the memory.
 
-    Config (``[law] type = "arimoto"``): ``gamma_p``, ``gamma_d`` (or ``rate`` to derive
-    them), ``Kp``, ``Kd`` (or ``omega``, ``zeta``), ``q_filter``, ``q_order``.
+    Config (``[law] type = "arimoto"``): ``gamma_p``, ``gamma_d`` (or ``scale``: Γp = s·Kp,
+    Γd = s·Kd), ``Kp``, ``Kd`` (or ``omega``, ``zeta``), ``q_filter``, ``q_order``.
 
     """
 
@@ -67,7 +71,7 @@ class ArimotoILC(LearningLaw):
     config_keys = {
         "gamma_p": GAIN,
         "gamma_d": GAIN,
-        "rate": NONNEGATIVE,
+        "scale": POSITIVE,
         "Kp": GAIN,
         "Kd": GAIN,
         "omega": POSITIVE,
@@ -75,7 +79,7 @@ class ArimotoILC(LearningLaw):
         **Q_FILTER_SPECS,
     }
     together = (("Kp", "Kd"), ("gamma_p", "gamma_d"))
-    exclusive = (("Kp", "omega"), ("Kp", "zeta"), ("gamma_d", "rate"))
+    exclusive = (("Kp", "omega"), ("Kp", "zeta"), ("gamma_d", "scale"))
 
     def __init__(self, gamma_p: Any, gamma_d: Any, Kp: Any, Kd: Any, *, q_filter: QFilter | None = None) -> None:
         self.gamma_p = gain_matrix(gamma_p, "gamma_p", definite=False)
@@ -100,19 +104,9 @@ class ArimotoILC(LearningLaw):
             gamma_d = p.gain("gamma_d", n)
             gamma_p = p.gain("gamma_p", n, definite=False)
         else:
-            rate = p.number("rate", DEFAULT_RATE, lo=0.0, lo_open=False)
-            masses = ctx.masses()
-            d = masses[:, np.arange(n), np.arange(n)].max(axis=0)
-            scale = 1.0 / np.sqrt(d)
-            # eig(M⁻¹·D) = 1 / eig(D^(−1/2)·M·D^(−1/2)).
-            mu_max = 1.0 / np.linalg.eigvalsh(masses * scale[None, :, None] * scale[None, None, :]).min()
-            gamma_d = np.diag(d / mu_max)
-            gamma_p = rate * gamma_d
-            diag = ", ".join(f"{x:.4g}" for x in np.diag(gamma_d))
-            ctx.notes.append(
-                f"arimoto learning gains derived from M(q): Γd = diag({diag}) "
-                f"(every eigenvalue of M⁻¹·Γd in (0, 1]), Γp = {rate:g}·Γd"
-            )
+            scale = p.number("scale", DEFAULT_SCALE)
+            gamma_p, gamma_d = scale * Kp, scale * Kd
+            ctx.notes.append(f"arimoto learning gains Γp = {scale:g}·Kp, Γd = {scale:g}·Kd (learning from feedback)")
         return cls(gamma_p, gamma_d, Kp, Kd, q_filter=p.q_filter())
 
     def form(self) -> FeedbackForm:
@@ -123,8 +117,14 @@ class ArimotoILC(LearningLaw):
         """m_{k+1} = m_k − Γp·e_k − Γd·ė_k (e = q − q_d)."""
         return memory - trial.e @ self.gamma_p.T - trial.edot @ self.gamma_d.T
 
-    def rho(self, minv: np.ndarray) -> np.ndarray:
-        """ρ(I − M⁻¹·Γd) = max |1 − μ| (μ real: M⁻¹·Γd is similar to a symmetric matrix)."""
+    def rho(self, minv: np.ndarray) -> np.ndarray | None:
+        """Without feedback: ρ(I − M⁻¹·Γd) = max |1 − μ| (μ real: M⁻¹·Γd is similar to a symmetric matrix).
+
+        With a feedback in the loop the contraction is that of 1 − s·PC/(1 + PC) (module
+        docstring), not a pointwise ρ: None.
+        """
+        if np.any(self.Kp) or np.any(self.Kd):
+            return None
         w, v = np.linalg.eigh(self.gamma_d)
         root = (v * np.sqrt(w)) @ v.T
         sym = root @ np.asarray(minv, dtype=float) @ root
@@ -132,7 +132,7 @@ class ArimotoILC(LearningLaw):
         return np.max(np.abs(1.0 - mu), axis=-1)
 
     def convergence_hint(self) -> str:
-        """D-type ILC needs every eigenvalue of M⁻¹·Γd in (0, 2)."""
+        """Feedback-free D-type ILC needs every eigenvalue of M⁻¹·Γd in (0, 2)."""
         return "lower gamma_d (ρ < 1 needs every eigenvalue of M⁻¹·Γd in (0, 2))"
 
     def params(self) -> dict[str, object]:
