@@ -92,7 +92,7 @@ def test_run_with_a_config_naming_only_the_robot(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["run", str(config), "--trials", "2", "--duration", "3", "--out", str(out), "--html"]) == 0
     text = capsys.readouterr().out
-    assert "gains derived from M(q)" in text and "max ρ((I − M⁻¹·H2)⁻¹) = 0.02" in text
+    assert "gains derived from M(q)" in text and "max ρ((I − B·H2)⁻¹) over every sample of every trial = 0.02" in text
     assert (out / "REPORT.md").is_file() and (out / "mae_vs_trial.png").is_file()
     assert (out / "trials.html").stat().st_size > 1_000_000  # UR5 meshes embedded
 

@@ -12,8 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from ..exceptions import DivergenceError, PdtilcError
+from ..laws import LAWS
 from ..learning import ProgressPrinter
 from ..results import ILCResult
+from ..simulate import ENGINES
+from .config import ExperimentConfig
 from .paper import (
     LAMBDA_READINGS,
     PAPER_DURATION,
@@ -80,6 +83,8 @@ def _paper(args: argparse.Namespace) -> int:
         print(f"\n{label} (λ = {_lam_label(args.lam)}, T = {args.duration:g} s)\n{console_table(result)}\n")
 
     sections: list[tuple[str, str]] = []
+    if not args.no_compare and 1 in cases:
+        sections.append(("Against classic ILC and computed torque", _paper_comparison(args, out)))
     if not args.no_sensitivity:
         sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
     sections.append(("Torque against gravity", _gravity_note(setup)))
@@ -134,6 +139,19 @@ def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILC
     return "\n".join(lines)
 
 
+def _paper_comparison(args: argparse.Namespace, out: Path) -> str:
+    """Case 1 with every registered law (the paper's gains for its own; defaults for the others)."""
+    from .compare import compare_laws, comparison_section, write_comparison
+    from .config import load_config, shipped_configs
+
+    config = load_config(shipped_configs()["paper"]).with_overrides(
+        trials=args.trials, duration=args.duration, seed=args.seed, lam=args.lam, dt=args.dt
+    )
+    comparison = compare_laws(config, list(LAWS))
+    write_comparison(comparison, out / "compare")
+    return comparison_section(comparison) + "\n\nFigure: `compare/compare_error.png`; numbers: `compare/compare.json`."
+
+
 def _gravity_note(setup: PaperSetup) -> str:
     t = np.linspace(0.0, 2 * np.pi / 3, 2001)
     qd, vd, ad = setup.reference.sample(t)
@@ -165,9 +183,9 @@ def _ambiguities(args: argparse.Namespace) -> str:
     )
 
 
-def _run(args: argparse.Namespace) -> int:
+def _load_run_config(args: argparse.Namespace) -> ExperimentConfig:
+    """The config file (or shipped config) named on the command line, with its overrides."""
     from .config import load_config, shipped_configs
-    from .experiment import run_experiment, summary, write_outputs
 
     source = Path(args.config)
     shipped = shipped_configs()
@@ -178,11 +196,19 @@ def _run(args: argparse.Namespace) -> int:
     config = load_config(source).with_overrides(
         trials=args.trials,
         duration=args.duration,
-        out=args.out,
+        out=getattr(args, "out", None),
         seed=args.seed,
         engine=args.engine,
-        html=True if args.html else None,
+        html=True if getattr(args, "html", False) else None,
     )
+    law = getattr(args, "law", None)
+    return config.for_law(law) if law else config
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .experiment import run_experiment, summary, write_outputs
+
+    config = _load_run_config(args)
     start = time.perf_counter()
     out = config.output_dir()
     with _keep_partial(out / "run_partial"):
@@ -192,6 +218,23 @@ def _run(args: argparse.Namespace) -> int:
     print(
         f"\nwrote {out / 'REPORT.md'}, figures and the saved run ({out / 'run'}) in {time.perf_counter() - start:.1f} s"
     )
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from .compare import compare_laws, comparison_table, parse_laws, write_comparison
+
+    laws = parse_laws(args.laws)
+    config = _load_run_config(args)
+    start = time.perf_counter()
+    comparison = compare_laws(config, laws)
+    out = Path(args.out) if args.out else config.output_dir() / "compare"
+    written = write_comparison(comparison, out)
+    print(comparison_table(comparison))
+    for o in comparison.outcomes:
+        if o.diverged:
+            print(f"{o.law}: {o.diverged}")
+    print(f"\nwrote {', '.join(p.name for p in written)} into {out} in {time.perf_counter() - start:.1f} s")
     return 0
 
 
@@ -247,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--no-sensitivity", action="store_true", help="skip the λ and T = 30 s sensitivity runs")
+    p.add_argument("--no-compare", action="store_true", help="skip the comparison with the other registered laws")
     p.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
     p.set_defaults(func=_paper)
 
@@ -255,10 +299,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--trials", type=int, help="override run.trials")
     c.add_argument("--duration", type=float, help="override run.duration [s]")
     c.add_argument("--seed", type=int, help="override run.seed")
-    c.add_argument("--engine", choices=["auto", "compiled", "python"], help="override run.engine")
+    c.add_argument("--engine", choices=list(ENGINES), help="override run.engine")
+    c.add_argument("--law", choices=list(LAWS), help="override law.type (its parameters from [law.<name>])")
     c.add_argument("--out", help="override output.dir")
     c.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
     c.set_defaults(func=_run)
+
+    m = sub.add_parser(
+        "compare", help="run several laws on one experiment (same robot, reference, initial states) side by side"
+    )
+    m.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
+    m.add_argument(
+        "--laws", default=",".join(LAWS), help=f"comma-separated registered laws (default: {','.join(LAWS)})"
+    )
+    m.add_argument("--trials", type=int, help="override run.trials")
+    m.add_argument("--duration", type=float, help="override run.duration [s]")
+    m.add_argument("--seed", type=int, help="override run.seed")
+    m.add_argument("--engine", choices=list(ENGINES), help="override run.engine")
+    m.add_argument("--out", help="output folder (default: <output.dir>/compare)")
+    m.set_defaults(func=_compare)
 
     v = sub.add_parser("view", help="play saved trials in Meshcat (browser), or write them as one HTML page")
     v.add_argument("results", help="a folder written by `pdtilc paper` or `pdtilc run` (or one saved run)")

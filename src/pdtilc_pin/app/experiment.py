@@ -126,6 +126,26 @@ def _visited_configurations(reference: SinusoidReference, x0: np.ndarray, durati
     return np.vstack([qd, np.array(paths)])
 
 
+def run_built(exp: Experiment, *, progress: Callable[..., None] | None = None) -> ILCResult:
+    """Run an experiment already built (defaults derived); the seed and config go into the metadata."""
+    result = run_ilc(
+        exp.robot,
+        exp.reference,
+        exp.surface,
+        exp.law,
+        trials=exp.config.trials,
+        duration=exp.config.duration,
+        dt=exp.config.dt,
+        initial_states=exp.initial_states,
+        disturbance=exp.disturbance,
+        progress=progress,
+        engine=exp.config.engine,
+    )
+    result.meta["seed"] = exp.config.seed
+    result.meta["config"] = exp.config.source_file
+    return result
+
+
 def run_experiment(
     config: ExperimentConfig, *, progress: Callable[..., None] | bool | None = True
 ) -> tuple[Experiment, ILCResult]:
@@ -133,22 +153,7 @@ def run_experiment(
     exp = build_experiment(config)
     if progress is True:
         progress = ProgressPrinter(f"{exp.robot.name} ")
-    result = run_ilc(
-        exp.robot,
-        exp.reference,
-        exp.surface,
-        exp.law,
-        trials=config.trials,
-        duration=config.duration,
-        dt=config.dt,
-        initial_states=exp.initial_states,
-        disturbance=exp.disturbance,
-        progress=progress,
-        engine=config.engine,
-    )
-    result.meta["seed"] = config.seed
-    result.meta["config"] = config.source_file
-    return exp, result
+    return exp, run_built(exp, progress=progress or None)
 
 
 def write_outputs(exp: Experiment, result: ILCResult, out: Path, *, html: bool = False) -> list[Path]:
@@ -158,14 +163,9 @@ def write_outputs(exp: Experiment, result: ILCResult, out: Path, *, html: bool =
     label = exp.robot.name
     figures = write_figures(out, {label: result})
     written = [out / "run", *figures]
-    rho = float(np.max(result.rho_max))
     sections = [
         ("Setup derived from the config", "\n".join(f"- {note}" for note in exp.notes)),
-        (
-            "Convergence condition",
-            f"max ρ((I − M⁻¹·H2)⁻¹) over every sample of every trial: {rho:.4f} "
-            f"({'< 1: Theorem 3 holds' if rho < 1 else '≥ 1: Theorem 3 does NOT hold'}).",
-        ),
+        ("Convergence condition", _convergence_line(exp, result)),
     ]
     if html:
         from .visualize import export_html
@@ -190,6 +190,17 @@ def summary(exp: Experiment, result: ILCResult) -> str:
         "",
         console_table(result),
         "",
-        f"max ρ((I − M⁻¹·H2)⁻¹) = {float(np.max(result.rho_max)):.4f} (Theorem 3 needs < 1)",
+        _convergence_line(exp, result),
     ]
     return "\n".join(lines)
+
+
+def _convergence_line(exp: Experiment, result: ILCResult) -> str:
+    """The law's contraction factor over the run, or why it has none."""
+    law = exp.law
+    rho = result.rho_max
+    if not law.rho_label or not np.all(np.isfinite(rho)):
+        return f"law {law.name!r} ({law.summary}): no pointwise contraction factor to report."
+    top = float(np.max(rho))
+    verdict = "< 1: the convergence condition holds" if top < 1 else "≥ 1: the convergence condition does NOT hold"
+    return f"law {law.name!r}: max {law.rho_label} over every sample of every trial = {top:.4f} ({verdict})."

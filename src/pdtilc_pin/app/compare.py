@@ -1,0 +1,247 @@
+"""``pdtilc compare``: the laws of the registry on one experiment, side by side.
+
+Every law runs on the same robot, reference, surface (for the metrics' Ts), initial states
+and disturbance, built from one config; only the law changes. Per law and trial:
+
+- mean |e| over [Ts, T] per joint [rad] (the paper's metric);
+- ‖e‖₂ = (∫₀ᵀ |e_j(t)|² dt)^½ [rad·s^½] and ‖e‖∞ = max_t |e_j(t)| [rad] over the whole trial;
+- peak and RMS |u| over [transient, T] [N·m];
+
+and per law: the first trial whose worst joint's mean |e| after Ts is below 1e-3 and
+1e-5 rad, and whether that error decreases monotonically from trial 2 on.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import ConfigError, DivergenceError
+from ..laws import LAWS
+from ..learning import ProgressPrinter
+from ..results import ILCResult
+from .config import ExperimentConfig
+from .experiment import build_experiment, run_built
+from .report import _cell, _fmt
+
+__all__ = ["THRESHOLDS", "Comparison", "LawOutcome", "compare_laws", "comparison_table", "write_comparison"]
+
+THRESHOLDS = (1e-3, 1e-5)
+"""Errors [rad] whose first trial below is reported (worst joint's mean |e| after Ts)."""
+
+
+@dataclass
+class LawOutcome:
+    """One law's run in a comparison (JSON-ready lists: trials × joints).
+
+    Attributes:
+        law: registry name; params: the law's parameters; mae_after_ts, l2_error,
+        linf_error, peak_torque, rms_torque: per trial and joint; trials_to: threshold →
+        first trial (1-based) below it, or None; monotone_from_2: the worst joint's error
+        never rises from trial 2 on; diverged: the divergence message, or None; wall_s:
+        wall time of the run [s].
+
+    """
+
+    law: str
+    params: dict[str, object]
+    mae_after_ts: list[list[float]]
+    l2_error: list[list[float]]
+    linf_error: list[list[float]]
+    peak_torque: list[list[float]]
+    rms_torque: list[list[float]]
+    trials_to: dict[str, int | None]
+    monotone_from_2: bool
+    diverged: str | None
+    wall_s: float
+    result: ILCResult | None = field(default=None, repr=False)
+
+    def to_dict(self) -> dict[str, object]:
+        """Everything but the result itself."""
+        out = asdict(self)
+        out.pop("result")
+        return out
+
+
+@dataclass
+class Comparison:
+    """The outcomes of every compared law, in the order asked, with the shared setup."""
+
+    outcomes: list[LawOutcome]
+    setup: dict[str, object]
+    notes: list[str]
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready."""
+        return {"setup": self.setup, "notes": self.notes, "laws": [o.to_dict() for o in self.outcomes]}
+
+
+def parse_laws(text: str) -> list[str]:
+    """``"paper,arimoto"`` → names, each checked against the registry."""
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    if not names:
+        raise ConfigError(f"--laws names no law; registered laws are: {', '.join(LAWS)}")
+    for name in names:
+        if name not in LAWS:
+            raise ConfigError(f"--laws: {name!r} is not a registered law; registered laws are: {', '.join(LAWS)}")
+    if len(set(names)) != len(names):
+        raise ConfigError(f"--laws names a law twice: {text!r}")
+    return names
+
+
+def _outcome(name: str, result: ILCResult, diverged: str | None, wall: float) -> LawOutcome:
+    mae, l2, linf, peak, rms = [], [], [], [], []
+    for trial, metrics in zip(result.trials, result.metrics):
+        dt = float(trial.t[1] - trial.t[0])
+        late = trial.t >= metrics.transient_s - 1e-12
+        mae.append(list(metrics.mae_after_ts))
+        l2.append(np.sqrt(np.sum(trial.e**2, axis=0) * dt).tolist())
+        linf.append(np.abs(trial.e).max(axis=0).tolist())
+        peak.append(np.abs(trial.u[late]).max(axis=0).tolist())
+        rms.append(np.sqrt(np.mean(trial.u[late] ** 2, axis=0)).tolist())
+    worst = np.array([max(row) for row in mae]) if mae else np.zeros(0)
+    trials_to = {f"{thr:g}": (int(np.argmax(worst < thr)) + 1 if np.any(worst < thr) else None) for thr in THRESHOLDS}
+    monotone = bool(len(worst) < 3 or np.all(np.diff(worst[1:]) <= 0.0))
+    params = result.meta.get("law") or {}
+    return LawOutcome(
+        name, dict(params), mae, l2, linf, peak, rms, trials_to, monotone and diverged is None, diverged, wall, result
+    )
+
+
+def compare_laws(
+    config: ExperimentConfig,
+    laws: Sequence[str],
+    *,
+    progress: bool = True,
+    on_result: Callable[[LawOutcome], None] | None = None,
+) -> Comparison:
+    """Run every law in ``laws`` on the experiment of ``config`` (same robot, reference, states)."""
+    outcomes: list[LawOutcome] = []
+    notes: list[str] = []
+    setup: dict[str, object] = {}
+    for name in laws:
+        exp = build_experiment(config.for_law(name))
+        if not setup:
+            setup = {
+                "robot": exp.robot.name,
+                "joint_names": exp.robot.joint_names,
+                "trials": config.trials,
+                "duration": config.duration,
+                "dt": config.dt,
+                "Ts": exp.surface.Ts,
+                "seed": config.seed,
+                "reference": exp.reference.to_dict() if hasattr(exp.reference, "to_dict") else repr(exp.reference),
+                "disturbance": config.disturbance,
+            }
+            notes.extend(exp.notes[:1])
+        notes.extend(f"{name}: {note}" for note in exp.notes[1:] if "gain" in note)
+        start = time.perf_counter()
+        diverged = None
+        try:
+            result = run_built(exp, progress=ProgressPrinter(f"{name} ") if progress else None)
+        except DivergenceError as err:
+            result = err.partial if err.partial is not None else ILCResult()
+            diverged = str(err)
+        outcome = _outcome(name, result, diverged, time.perf_counter() - start)
+        outcomes.append(outcome)
+        if on_result is not None:
+            on_result(outcome)
+    return Comparison(outcomes, setup, notes)
+
+
+def comparison_table(comparison: Comparison) -> str:
+    """Markdown: one row per law, the last trial's figures (worst joint) and trials to thresholds."""
+    head = [
+        "law",
+        "mean|e| after Ts, last trial [rad]",
+        "‖e‖∞ last trial [rad]",
+        "peak |u| after transient [N·m]",
+        "RMS u after transient [N·m]",
+        *(f"trials to {thr:g} rad" for thr in THRESHOLDS),
+        "monotone from trial 2",
+    ]
+    lines = ["| " + " | ".join(_cell(h) for h in head) + " |", "|" + "---|" * len(head)]
+    for o in comparison.outcomes:
+        if not o.mae_after_ts:
+            cells = [o.law, "diverged in trial 1", "", "", "", "", "", "no"]
+        else:
+            cells = [
+                o.law + (" (diverged)" if o.diverged else ""),
+                _fmt(max(o.mae_after_ts[-1])),
+                _fmt(max(o.linf_error[-1])),
+                f"{max(o.peak_torque[-1]):.1f}",
+                f"{max(o.rms_torque[-1]):.1f}",
+                *(str(o.trials_to[f"{thr:g}"] or "never") for thr in THRESHOLDS),
+                "yes" if o.monotone_from_2 else "no",
+            ]
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    return "\n".join(lines)
+
+
+def plot_comparison(comparison: Comparison, path: Path) -> Path:
+    """Log-scale worst joint's mean |e| after Ts against trial, one line per law."""
+    from .plots import plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for c, o in enumerate(comparison.outcomes):
+        if not o.mae_after_ts:
+            continue
+        worst = [max(row) for row in o.mae_after_ts]
+        ax.semilogy(range(1, len(worst) + 1), worst, marker="os^vD<>ph"[c % 9], color=f"C{c}", label=o.law)
+    for thr in THRESHOLDS:
+        ax.axhline(thr, color="0.5", lw=0.8, ls=":")
+    ax.set_xlabel("trial k")
+    ax.set_ylabel("worst joint's mean |e| over [Ts, T] [rad]")
+    ax.set_title(f"Laws compared on {comparison.setup.get('robot')} (same reference and initial states)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def comparison_section(comparison: Comparison) -> str:
+    """The REPORT section: what was compared, the table, the laws' one-line summaries."""
+    s = comparison.setup
+    lines = [
+        f"Same robot ({s.get('robot')}), reference, initial states (seed {s.get('seed')}) and disturbance "
+        f"({s.get('disturbance')}) for every law; {s.get('trials')} trials of {s.get('duration')} s, Ts = "
+        f"{s.get('Ts')} s. Worst joint shown; 'after transient' excludes the first seconds of each trial.",
+        "",
+        comparison_table(comparison),
+        "",
+    ]
+    lines += [f"- `{o.law}`: {LAWS[o.law].summary}" for o in comparison.outcomes if o.law in LAWS]
+    lines += [f"- {note}" for note in comparison.notes]
+    return "\n".join(lines)
+
+
+def write_comparison(comparison: Comparison, out: Path) -> list[Path]:
+    """compare.json, compare.md (table), compare_error.png, REPORT.md into ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    json_path = out / "compare.json"
+    json_path.write_text(json.dumps(comparison.to_dict(), indent=2, default=str) + "\n", encoding="utf-8")
+    table_path = out / "compare.md"
+    table_path.write_text(comparison_table(comparison) + "\n", encoding="utf-8")
+    figure = plot_comparison(comparison, out / "compare_error.png")
+    report = out / "REPORT.md"
+    report.write_text(
+        "\n".join(
+            [
+                f"# Laws compared on {comparison.setup.get('robot')}",
+                "",
+                comparison_section(comparison),
+                "",
+                f"![{figure.stem}]({figure.name})",
+                "",
+            ]
+        ),
+        encoding="utf-8",
+    )
+    return [json_path, table_path, figure, report]
