@@ -252,3 +252,21 @@ def test_resume_continues_bit_identically(name):
     other = p.run_ilc(robot, ref, p.PredefinedTimeSurface.paper(Ts=0.4), law, trials=1, duration=1.0, seed=1)
     with pytest.raises(p.ParameterError, match="cannot resume: the saved run's surface"):
         p.run_ilc(*args, trials=3, resume=other, **kw)
+
+
+def test_the_adding_a_law_page_runs_as_written():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "adding-a-law.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", text, re.S)
+    assert code, "docs/adding-a-law.md has no python example"
+    try:
+        exec(code.group(1), {})
+        assert "p_type" in LAWS
+        doc = {"robot": {"source": "two_link"}, "law": {"type": "p_type"}, "run": {"trials": 3, "duration": 2.0}}
+        exp, result = run_experiment(parse_config(doc), progress=None)
+        worst = result.mae_after_ts.max(axis=1)
+        assert exp.law.name == "p_type" and worst[-1] < worst[0]
+    finally:
+        LAWS.pop("p_type", None)

@@ -23,6 +23,17 @@ def test_readme_table_is_the_default_paper_run():
     assert _readme_table() == markdown_table(result).strip()
 
 
+def test_readme_comparison_table_is_pdtilc_compare_paper():
+    from pdtilc_pin.app.compare import compare_laws, comparison_table
+    from pdtilc_pin.app.config import load_config, shipped_configs
+    from pdtilc_pin.laws import LAWS
+
+    comparison = compare_laws(load_config(shipped_configs()["paper"]), list(LAWS), progress=False)
+    table = comparison_table(comparison)
+    text = README.read_text(encoding="utf-8")
+    assert table in text, table
+
+
 def test_readme_states_the_two_commands():
     text = README.read_text(encoding="utf-8")
     assert "pip install . && pdtilc paper --out results/" in text
