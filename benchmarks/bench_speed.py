@@ -57,11 +57,8 @@ def bare_python_call(robot: p.Robot, q: np.ndarray, v: np.ndarray, calls: int = 
 
 def bare_cpp_call(robot: p.Robot, q: np.ndarray, v: np.ndarray, calls: int = 200000) -> float:
     """Seconds per crba + nonLinearEffects pair inside the kernel (no Python in the loop)."""
-    lib = kernel.load_kernel()
-    arrays = kernel.model_arrays(robot.model)
-    args = kernel._model_call_args(arrays)
-    qc, vc = np.ascontiguousarray(q), np.ascontiguousarray(v)
-    return best_of(lambda: lib.pdtilc_bare_calls(*args, robot.nv, kernel._ptr(qc), kernel._ptr(vc), calls), 5) / calls
+    compiled = kernel.build_kernel(kernel.load_kernel(), robot.model)
+    return best_of(lambda: compiled.bare_calls(q, v, calls), 5) / calls
 
 
 def experiment_for(name: str):

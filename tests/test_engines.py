@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -118,3 +120,26 @@ def test_auto_falls_back_to_numpy_without_kernel(monkeypatch):
     with pytest.raises(p.ParameterError, match="engine='compiled' cannot run this trial: the compiled kernel was not"):
         _short_paper_run(engine="compiled")
     kernel._warn_once.cache_clear()
+
+
+def test_a_required_kernel_is_present():
+    """CI sets PDTILC_REQUIRE_KERNEL: there the kernel must have been built and must load."""
+    if not os.environ.get("PDTILC_REQUIRE_KERNEL"):
+        pytest.skip("PDTILC_REQUIRE_KERNEL is not set (CI sets it)")
+    assert kernel.kernel_status() == "compiled"
+
+
+def test_a_required_but_missing_kernel_is_an_error(monkeypatch):
+    monkeypatch.setattr(kernel, "_load", lambda: (None, "the compiled kernel was not built at install time"))
+    monkeypatch.setenv("PDTILC_REQUIRE_KERNEL", "1")
+    with pytest.raises(p.KernelUnavailableError, match="PDTILC_REQUIRE_KERNEL is set but the compiled kernel was not"):
+        _short_paper_run(engine="auto")
+
+
+def test_kernel_arguments_are_shape_checked():
+    if kernel.kernel_status() != "compiled":
+        pytest.skip(kernel.kernel_status())
+    robot = p.load_robot("two_link")
+    compiled = kernel.build_kernel(kernel.load_kernel(), robot.model)
+    with pytest.raises(ValueError, match=r"kernel argument q must have shape \(2\), got \(3\)"):
+        compiled.bare_calls(np.zeros(3), np.zeros(2), 1)

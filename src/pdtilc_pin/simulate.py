@@ -29,6 +29,7 @@ from . import kernel
 from .disturbance import check_state_disturbance, depends_on_state, sample_disturbance
 from .exceptions import DivergenceError, ParameterError, PdtilcWarning, ShapeError
 from .laws import FeedbackForm, LearningLaw, Signals
+from .laws.base import eigenvalues_minv_times, inverse_sqrt
 from .reference import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
@@ -165,14 +166,15 @@ def simulate_trial(
     lib, why_not = _compiled_engine(engine, robot, law, state_dist)
     form = law.form()
     if lib is not None and form is not None:
-        out = _run_compiled(lib, robot, surface, form, inputs, x0, grid, divergence_bound, trial_index)
+        rho_matrix = law.rho_matrix()
+        out = _run_compiled(lib, robot, surface, form, rho_matrix, inputs, x0, grid, divergence_bound, trial_index)
     else:
         if engine == "compiled":
             raise ParameterError(f"engine='compiled' cannot run this trial: {why_not}")
         out = _run_python(
             robot, surface, law, inputs, x0, grid, disturbance if state_dist else None, divergence_bound, trial_index
         )
-    rho = _rho_along(law, out.pop("mass"))
+    rho = _rho_along(law, out)
     out.setdefault("s0", s0)
     return Trial(t=grid.times, rho=rho, x0=x0.copy(), **out)
 
@@ -226,12 +228,14 @@ def _run_compiled(
     robot: Robot,
     surface: PredefinedTimeSurface,
     form: FeedbackForm,
+    rho_matrix: np.ndarray | None,
     inputs: _StageInputs,
     x0: np.ndarray,
     grid: TimeGrid,
     bound: float,
     trial_index: int,
 ) -> dict[str, np.ndarray]:
+    """The trial in the compiled kernel; μ = eig(M⁻¹·R) at each sample comes back as ``mu``."""
     assert inputs.disturbance is not None  # time-only: sampled up front (checked by _compiled_engine)
     status, fail_time, out = kernel.build_kernel(lib, robot.model).run_ideal(
         inputs.qd,
@@ -247,6 +251,7 @@ def _run_compiled(
         steps=grid.steps,
         dt=grid.dt,
         bound=bound,
+        rho_root=None if rho_matrix is None else inverse_sqrt(rho_matrix),
     )
     if status == 1:
         i = int(round(fail_time / grid.dt))
@@ -364,9 +369,15 @@ def _run_python(
     return out
 
 
-def _rho_along(law: LearningLaw, mass: np.ndarray) -> np.ndarray:
-    """The law's contraction factor (ρ((I − M⁻¹·H2)⁻¹) for the paper's) at each sample (NaN if none)."""
-    rho = law.rho(np.linalg.inv(mass))
-    if rho is None:
-        return np.full(len(mass), np.nan)
-    return np.asarray(rho, dtype=float)
+def _rho_along(law: LearningLaw, out: dict[str, np.ndarray]) -> np.ndarray:
+    """The law's contraction factor (ρ((I − M⁻¹·H2)⁻¹) for the paper's) at each sample (NaN if none).
+
+    From μ = eig(M⁻¹·R) computed by the kernel, or from the stacked M(q_i) of the numpy engine.
+    """
+    mu, mass = out.pop("mu", None), out.pop("mass", None)
+    R = law.rho_matrix()
+    if R is None:
+        return np.full(len(out["q"]), np.nan)
+    if mu is None or mu.shape[-1] != R.shape[0]:
+        mu = eigenvalues_minv_times(mass, R)
+    return np.asarray(law.contraction(mu), dtype=float)

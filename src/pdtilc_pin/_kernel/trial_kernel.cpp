@@ -16,6 +16,7 @@
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 
 #include <pybind11/pybind11.h>
@@ -130,7 +131,8 @@ class Kernel {
   py::tuple run_ideal(const Array& qd_a, const Array& vd_a, const Array& ad_a, const Array& decay_a,
                       const Array& u_half_a, const Array& d_half_a, const Array& Gs, const Array& Gr,
                       const Array& Gp, const Array& Gd, const Array& K, const Array& Cp, const Array& Cd,
-                      bool model_term, py::tuple surface, const Array& x0_a, int steps, double dt, double bound) {
+                      bool model_term, py::tuple surface, const Array& x0_a, int steps, double dt, double bound,
+                      py::object rho_root) {
     const int n = model_.nv;
     const py::ssize_t half = 2 * static_cast<py::ssize_t>(steps) + 1;
     if (steps < 1) throw std::invalid_argument("kernel argument steps must be >= 1");
@@ -162,23 +164,28 @@ class Kernel {
     const py::ssize_t rows = steps + 1;
     std::vector<Array> out;
     for (int i = 0; i < 8; ++i) out.emplace_back(Array({rows, static_cast<py::ssize_t>(n)}));
-    Array mass({rows, static_cast<py::ssize_t>(n), static_cast<py::ssize_t>(n)});
+    // ρ: the eigenvalues μ of M⁻¹·R at every sample, as 1/eig(L·M·L) with L = R^(−1/2) (given).
+    const bool want_mu = !rho_root.is_none();
+    Mat L;
+    if (want_mu) L = Eigen::Map<const RowMat>(checked(rho_root.cast<Array>(), {n, n}, "rho_root"), n, n);
+    Array mu_a({rows, static_cast<py::ssize_t>(want_mu ? n : 0)});
     Array s0_a({static_cast<py::ssize_t>(n)});
     std::vector<double*> o;
     for (auto& a : out) o.push_back(a.mutable_data());
-    double* M_out = mass.mutable_data();
+    double* mu_out = mu_a.mutable_data();
     double* s0_out = s0_a.mutable_data();
     for (double* a : o) std::fill(a, a + rows * n, 0.0);
     int status = 0;
     double fail_time = 0.0;
     {
       py::gil_scoped_release release;
-      status = loop(f, sf, qd, vd, ad, decay, u_half, d_half, x0, steps, dt, bound, o, M_out, s0_out, fail_time);
+      status = loop(f, sf, qd, vd, ad, decay, u_half, d_half, x0, steps, dt, bound, o, want_mu ? &L : nullptr, mu_out,
+                    s0_out, fail_time);
     }
     py::dict arrays;
     const char* keys[] = {"q", "v", "qdd", "u", "e", "edot", "s", "sdot"};
     for (int i = 0; i < 8; ++i) arrays[keys[i]] = out[i];
-    arrays["mass"] = mass;
+    arrays["mu"] = mu_a;
     arrays["s0"] = s0_a;
     return py::make_tuple(status, fail_time, arrays);
   }
@@ -204,7 +211,7 @@ class Kernel {
 
   int loop(const Form& f, const Surface& sf, const double* qd, const double* vd, const double* ad, const double* decay,
            const double* u_half, const double* d_half, const double* x0, int steps, double dt, double bound,
-           const std::vector<double*>& o, double* M_out, double* s0_out, double& fail_time) {
+           const std::vector<double*>& o, const Mat* L, double* mu_out, double* s0_out, double& fail_time) {
     const int n = model_.nv;
     // K diagonal: (M − K)·q̈ = τ − h is ABA on the model with armature −diag(K).
     solve_model_.armature = -f.K.diagonal();
@@ -217,8 +224,9 @@ class Kernel {
       s0_out[i] = s0[i];
     }
     Vec e(n), ed(n), s(n), rest(n), u0(n), rhs(n), qdd(n), u(n), qs(n), aref(n);
-    Mat A(n, n);
+    Mat A(n, n), sym(n, n);
     Eigen::PartialPivLU<Mat> lu(n);
+    Eigen::SelfAdjointEigenSolver<Mat> eig(n);
 
     // One stage at half-grid index j: q̈ into qdd; e, ed, s, rest, u0 filled.
     auto stage = [&](const Vec& q, const Vec& v, int j) -> bool {
@@ -276,10 +284,14 @@ class Kernel {
         o[0][idx] = q[i]; o[1][idx] = v[i]; o[2][idx] = a1[i]; o[3][idx] = u[i];
         o[4][idx] = e[i]; o[5][idx] = ed[i]; o[6][idx] = s[i]; o[7][idx] = rest[i] + a1[i];
       }
-      // M(q) at the sample, for ρ (the ABA route never forms it).
-      pinocchio::crba(model_, data_, q);
-      data_.M.triangularView<Eigen::StrictlyLower>() = data_.M.transpose();
-      Eigen::Map<Mat>(M_out + static_cast<long>(k) * n * n, n, n) = data_.M;
+      // μ = eig(M⁻¹·R) at the sample, for ρ (the ABA route never forms M otherwise).
+      if (L != nullptr) {
+        pinocchio::crba(model_, data_, q);
+        data_.M.triangularView<Eigen::StrictlyLower>() = data_.M.transpose();
+        sym.noalias() = (*L) * data_.M * (*L);
+        eig.compute(sym, Eigen::EigenvaluesOnly);
+        for (int i = 0; i < n; ++i) mu_out[static_cast<long>(k) * n + i] = 1.0 / eig.eigenvalues()[n - 1 - i];
+      }
       if (k == steps) break;
       v2 = v + 0.5 * dt * a1;
       qs = q + 0.5 * dt * v;
@@ -321,6 +333,6 @@ PYBIND11_MODULE(_trial_kernel, m) {
       .def("run_ideal", &Kernel::run_ideal, py::arg("qd"), py::arg("vd"), py::arg("ad"), py::arg("decay"),
            py::arg("u_half"), py::arg("d_half"), py::arg("Gs"), py::arg("Gr"), py::arg("Gp"), py::arg("Gd"),
            py::arg("K"), py::arg("Cp"), py::arg("Cd"), py::arg("model_term"), py::arg("surface"), py::arg("x0"),
-           py::arg("steps"), py::arg("dt"), py::arg("bound"))
+           py::arg("steps"), py::arg("dt"), py::arg("bound"), py::arg("rho_root") = py::none())
       .def("bare_calls", &Kernel::bare_calls, py::arg("q"), py::arg("v"), py::arg("reps"));
 }

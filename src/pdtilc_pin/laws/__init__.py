@@ -14,7 +14,7 @@ from ..exceptions import ConfigError
 from .arimoto import ArimotoILC
 from .base import FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
 from .computed_torque import ComputedTorque
-from .paper import PDTypeILC, spectral_radius
+from .paper import PDTypeILC
 from .pd import PDFeedback
 
 __all__ = [
@@ -32,7 +32,6 @@ __all__ = [
     "get_law",
     "law_from_params",
     "register_law",
-    "spectral_radius",
 ]
 
 LAWS: dict[str, type[LearningLaw]] = {cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque)}

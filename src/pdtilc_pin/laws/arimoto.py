@@ -117,19 +117,19 @@ class ArimotoILC(LearningLaw):
         """m_{k+1} = m_k − Γp·e_k − Γd·ė_k (e = q − q_d)."""
         return memory - trial.e @ self.gamma_p.T - trial.edot @ self.gamma_d.T
 
-    def rho(self, minv: np.ndarray) -> np.ndarray | None:
-        """Without feedback: ρ(I − M⁻¹·Γd) = max |1 − μ| (μ real: M⁻¹·Γd is similar to a symmetric matrix).
+    def rho_matrix(self) -> np.ndarray | None:
+        """Without feedback R = Γd (ρ(I − M⁻¹·Γd) is a function of μ = eig(M⁻¹·Γd)).
 
         With a feedback in the loop the contraction is that of 1 − s·PC/(1 + PC) (module
         docstring), not a pointwise ρ: None.
         """
         if np.any(self.Kp) or np.any(self.Kd):
             return None
-        w, v = np.linalg.eigh(self.gamma_d)
-        root = (v * np.sqrt(w)) @ v.T
-        sym = root @ np.asarray(minv, dtype=float) @ root
-        mu = np.linalg.eigvalsh(0.5 * (sym + np.swapaxes(sym, -1, -2)))
-        return np.max(np.abs(1.0 - mu), axis=-1)
+        return self.gamma_d
+
+    def contraction(self, mu: np.ndarray) -> np.ndarray:
+        """ρ(I − M⁻¹·Γd) = max |1 − μ|."""
+        return np.max(np.abs(1.0 - np.asarray(mu, dtype=float)), axis=-1)
 
     def convergence_hint(self) -> str:
         """Feedback-free D-type ILC needs every eigenvalue of M⁻¹·Γd in (0, 2)."""

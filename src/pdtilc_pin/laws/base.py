@@ -39,7 +39,18 @@ if TYPE_CHECKING:
     from ..robot import Robot
     from ..simulate import Trial
 
-__all__ = ["FeedbackForm", "LawContext", "LearningLaw", "ParamSpec", "Params", "QFilter", "Signals", "gain_matrix"]
+__all__ = [
+    "FeedbackForm",
+    "LawContext",
+    "LearningLaw",
+    "ParamSpec",
+    "Params",
+    "QFilter",
+    "Signals",
+    "eigenvalues_minv_times",
+    "gain_matrix",
+    "inverse_sqrt",
+]
 
 
 def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None = None) -> np.ndarray:
@@ -72,6 +83,23 @@ def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None =
             f"gain {name} must be {kind}; its smallest eigenvalue is {eig.min():.6g} (gain {arr.tolist()})"
         )
     return arr
+
+
+def inverse_sqrt(R: np.ndarray) -> np.ndarray:
+    """R^(−1/2) of a symmetric positive definite R."""
+    w, v = np.linalg.eigh(R)
+    return (v / np.sqrt(w)) @ v.T
+
+
+def eigenvalues_minv_times(mass: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """μ = eig(M⁻¹·R) for one M or a stack (…×n×n), without inverting M.
+
+    M⁻¹·R is similar to R^(1/2)·M⁻¹·R^(1/2), so μ is real and positive and equals
+    1/eig(R^(−1/2)·M·R^(−1/2)).
+    """
+    root = inverse_sqrt(R)
+    sym = root @ np.asarray(mass, dtype=float) @ root
+    return 1.0 / np.linalg.eigvalsh(0.5 * (sym + np.swapaxes(sym, -1, -2)))
 
 
 @dataclass(frozen=True, eq=False)
@@ -268,9 +296,23 @@ class LearningLaw(ABC):
         return nxt
 
     # -- convergence -----------------------------------------------------------------
+    def rho_matrix(self) -> np.ndarray | None:
+        """R (symmetric positive definite) whose μ = eig(M⁻¹·R) the contraction factor is a function of.
+
+        None when the law has no pointwise contraction factor.
+        """
+        return None
+
+    def contraction(self, mu: np.ndarray) -> np.ndarray:
+        """The contraction factor from the eigenvalues μ of M⁻¹·R (last axis: the n eigenvalues)."""
+        raise NotImplementedError(f"{type(self).__name__} sets rho_matrix() and must implement contraction()")
+
     def rho(self, minv: np.ndarray) -> np.ndarray | None:
         """The law's contraction factor for one M⁻¹ or a stack (N×n×n); None when it has none."""
-        return None
+        R = self.rho_matrix()
+        if R is None:
+            return None
+        return self.contraction(eigenvalues_minv_times(np.linalg.inv(minv), R))
 
     def convergence_hint(self) -> str:
         """What to change when :meth:`rho` reaches 1."""

@@ -31,7 +31,7 @@ from .base import (
 if TYPE_CHECKING:
     from ..simulate import Trial
 
-__all__ = ["PDTypeILC", "spectral_radius"]
+__all__ = ["PDTypeILC"]
 
 
 class PDTypeILC(LearningLaw):
@@ -71,9 +71,6 @@ class PDTypeILC(LearningLaw):
             raise ShapeError(f"gains H1 {H1m.shape} and H2 {H2m.shape} must have the same shape")
         super().__init__(H1m.shape[0], q_filter)
         self.H1, self.H2 = H1m, H2m
-        # H2^(1/2): ρ is computed from the symmetric H2^(1/2)·M⁻¹·H2^(1/2).
-        w, v = np.linalg.eigh(self.H2)
-        self._h2_sqrt = (v * np.sqrt(w)) @ v.T
         zeros = FeedbackForm.zeros(self.n)
         zeros.update(Gs=self.H1, Gr=self.H2, K=self.H2)
         self._form = FeedbackForm(**zeros)
@@ -112,13 +109,14 @@ class PDTypeILC(LearningLaw):
         """u_{k+1} = the torque applied in trial k (the closed-loop law's memory)."""
         return np.array(trial.u, dtype=float)
 
-    def rho(self, minv: np.ndarray) -> np.ndarray:
-        """ρ((I − M⁻¹·H2)⁻¹) for one M⁻¹ (n×n) or a stack (N×n×n).
+    def rho_matrix(self) -> np.ndarray:
+        """R = H2: Theorem 3's ρ is a function of μ = eig(M⁻¹·H2)."""
+        return self.H2
 
-        M⁻¹·H2 is similar to the symmetric positive definite H2^(1/2)·M⁻¹·H2^(1/2),
-        so its eigenvalues μ are real and positive and ρ = max 1/|1 − μ|.
-        """
-        return spectral_radius(minv, self._h2_sqrt)
+    def contraction(self, mu: np.ndarray) -> np.ndarray:
+        """ρ((I − M⁻¹·H2)⁻¹) = max 1/|1 − μ| (μ real and positive: M⁻¹·H2 is similar to an SPD matrix)."""
+        with np.errstate(divide="ignore"):
+            return np.max(1.0 / np.abs(1.0 - np.asarray(mu, dtype=float)), axis=-1)
 
     def convergence_hint(self) -> str:
         """Theorem 3 needs every μ = eig(M⁻¹·H2) above 2."""
@@ -127,11 +125,3 @@ class PDTypeILC(LearningLaw):
     def params(self) -> dict[str, object]:
         """Gains for saved metadata."""
         return {"H1": self.H1.tolist(), "H2": self.H2.tolist()}
-
-
-def spectral_radius(minv: np.ndarray, h2_sqrt: np.ndarray) -> np.ndarray:
-    """max_i 1/|1 − μ_i| with μ the eigenvalues of h2_sqrt·M⁻¹·h2_sqrt (batched over leading axes)."""
-    sym = h2_sqrt @ np.asarray(minv, dtype=float) @ h2_sqrt
-    mu = np.linalg.eigvalsh(0.5 * (sym + np.swapaxes(sym, -1, -2)))
-    with np.errstate(divide="ignore"):
-        return np.max(1.0 / np.abs(1.0 - mu), axis=-1)
