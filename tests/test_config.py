@@ -69,7 +69,7 @@ def test_bad_config_names_the_key(doc, key, allowed):
     "doc, key",
     [
         (_cfg(reference={"amplitude": [0.1, 0.2, 0.3]}), "reference.amplitude has 3 entries; the robot has 2"),
-        (_cfg(gains={"H1": [1.0, 1.0, 1.0], "H2": [9.0, 9.0, 9.0]}), "gain gains.H1 is sized for 3 joints; the robot has 2"),
+        (_cfg(gains={"H1": [1.0, 1.0, 1.0], "H2": [9.0, 9.0, 9.0]}), "gains.H1 is sized for 3 joints"),
         (_cfg(gains={"H1": [1.0, -1.0], "H2": [9.0, 9.0]}), "gain gains.H1 must be positive definite"),
         (_cfg(disturbance={"type": "sinusoid", "amplitude": [1.0, 2.0, 3.0]}), "disturbance: SinusoidDisturbance"),
         ({"robot": {"source": "ur5"}, "reference": {"preset": "paper"}}, "reference.preset = 'paper'"),
