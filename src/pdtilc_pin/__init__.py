@@ -9,11 +9,13 @@ from .disturbance import PaperDisturbance, paper_disturbance
 from .exceptions import (
     ConfigError,
     ConvergenceConditionWarning,
+    DegenerateLimitsWarning,
     DivergenceError,
     NoActuatedJointError,
     ParameterError,
     PdtilcError,
     PdtilcWarning,
+    ReferenceLimitError,
     ResultFormatError,
     RobotFileNotFoundError,
     RobotLoadError,
@@ -26,7 +28,18 @@ from .exceptions import (
 from .laws import LearningLaw, PDTypeILC
 from .learning import paper_initial_states, run_ilc
 from .metrics import TrialMetrics
-from .reference import Reference, SinusoidReference
+from .references import (
+    REFERENCES,
+    CsvReference,
+    MinJerkReference,
+    Reference,
+    SampledReference,
+    SinusoidReference,
+    WaypointReference,
+    check_reference_limits,
+    reference_from_dict,
+    register_reference,
+)
 from .results import ILCResult
 from .robot import Robot, available_robots, load_robot
 from .simulate import Trial
@@ -35,11 +48,15 @@ from .surface import PredefinedTimeSurface
 __version__ = "0.1.0"
 
 __all__ = [
+    "REFERENCES",
     "ConfigError",
     "ConvergenceConditionWarning",
+    "CsvReference",
+    "DegenerateLimitsWarning",
     "DivergenceError",
     "ILCResult",
     "LearningLaw",
+    "MinJerkReference",
     "NoActuatedJointError",
     "PDTypeILC",
     "PaperDisturbance",
@@ -48,10 +65,12 @@ __all__ = [
     "PdtilcWarning",
     "PredefinedTimeSurface",
     "Reference",
+    "ReferenceLimitError",
     "ResultFormatError",
     "Robot",
     "RobotFileNotFoundError",
     "RobotLoadError",
+    "SampledReference",
     "ShapeError",
     "SinusoidReference",
     "Trial",
@@ -61,9 +80,13 @@ __all__ = [
     "UnknownJointError",
     "UnknownRobotError",
     "UnsupportedJointError",
+    "WaypointReference",
     "available_robots",
+    "check_reference_limits",
     "load_robot",
     "paper_disturbance",
     "paper_initial_states",
+    "reference_from_dict",
+    "register_reference",
     "run_ilc",
 ]

@@ -81,3 +81,21 @@ class PdtilcWarning(UserWarning):
 
 class ConvergenceConditionWarning(PdtilcWarning):
     """Theorem 3's condition ρ((I − M⁻¹·H2)⁻¹) < 1 failed somewhere along a trial."""
+
+
+class ReferenceLimitError(PdtilcError, ValueError):
+    """A reference trajectory that leaves a joint's position, velocity or effort limit.
+
+    Attributes:
+        joint: the joint's name; time: when [s]; kind: ``"position"``, ``"velocity"`` or
+        ``"torque"``; value and limit: in the joint's units.
+
+    """
+
+    def __init__(self, message: str, *, joint: str, time: float, kind: str, value: float, limit: float) -> None:
+        super().__init__(message)
+        self.joint, self.time, self.kind, self.value, self.limit = joint, time, kind, value, limit
+
+
+class DegenerateLimitsWarning(PdtilcWarning):
+    """A URDF whose joint limits say nothing (lower = upper, or a zero velocity limit)."""

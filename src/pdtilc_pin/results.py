@@ -19,10 +19,11 @@ import numpy as np
 
 from .exceptions import ResultFormatError
 from .metrics import TrialMetrics
+from .references import describe_reference, reference_from_dict
 from .simulate import Trial
 from .surface import PredefinedTimeSurface
 
-__all__ = ["ILCResult"]
+__all__ = ["ILCResult", "saved_reference"]
 
 FORMAT_VERSION = 1
 
@@ -34,6 +35,29 @@ def _describe(obj: object) -> object:
     if callable(to_dict):
         return {"type": type(obj).__name__, **to_dict()}
     return repr(obj)
+
+
+def saved_reference(meta: dict[str, Any]) -> Any:
+    """The reference a run used, rebuilt from its metadata (``meta["reference"]``).
+
+    A registered type (sinusoid, waypoints, csv, min_jerk) rebuilds from its parameters
+    or samples; a user's Python reference from its samples on the run's grid (type
+    ``sampled``), so q_d(t_i) = q(t_i) − e(t_i) holds again on the saved trials' times.
+
+    Raises:
+        ResultFormatError: the metadata has no reference description this version reads
+            (e.g. a run saved before references were described).
+
+    """
+    doc = meta.get("reference")
+    if not isinstance(doc, dict) or "type" not in doc:
+        raise ResultFormatError(f"the saved run does not describe its reference in a rebuildable form: {doc!r}")
+    if doc["type"] == "SinusoidReference":  # runs saved before the registry named types
+        doc = {**doc, "type": "sinusoid"}
+    try:
+        return reference_from_dict(doc)
+    except (KeyError, TypeError, ValueError) as err:
+        raise ResultFormatError(f"the saved reference of type {doc['type']!r} cannot be rebuilt: {err}") from err
 
 
 @dataclass(eq=False)
@@ -71,7 +95,7 @@ class ILCResult:
             "joint_names": robot.joint_names,
             "locked_joints": robot.locked_joints,
             "urdf_path": str(robot.urdf_path) if robot.urdf_path else None,
-            "reference": _describe(reference),
+            "reference": describe_reference(reference, np.arange(int(round(duration / dt)) + 1) * dt),
             "surface": {
                 "Ts": surface.Ts,
                 "lam": surface.lam,

@@ -25,7 +25,7 @@ from . import kernel
 from .disturbance import check_state_disturbance, depends_on_state, sample_disturbance
 from .exceptions import DivergenceError, ParameterError, ShapeError
 from .laws import LearningLaw, PDTypeILC
-from .reference import sample_reference
+from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
 

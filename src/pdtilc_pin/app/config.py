@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..exceptions import ConfigError
+from ..references import reference_class, reference_config_keys, reference_config_types
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -156,6 +157,9 @@ class ExperimentConfig:
     offset: tuple[float, ...] | None = None
     amplitude_fraction: float = 0.15
     speed_fraction: float = 0.25
+    reference_type: str = "sinusoid"
+    reference_params: dict[str, Any] = field(default_factory=dict, compare=False)
+    check_limits: bool = True
     Ts: float | None = None
     lam: float = 0.5
     a: float = 1.4
@@ -193,6 +197,10 @@ class ExperimentConfig:
                 return str(Path(self.source_file).parent / path)
         return self.robot
 
+    def base_dir(self) -> Path | None:
+        """The config file's folder (relative file paths, e.g. ``reference.file``, start there)."""
+        return Path(self.source_file).parent if self.source_file else None
+
     def output_dir(self) -> Path:
         """Where results go: ``[output] dir`` or ``results/<robot name>``."""
         return Path(self.out) if self.out else Path("results") / Path(self.robot).stem
@@ -208,7 +216,7 @@ class ExperimentConfig:
 
 SECTIONS: dict[str, tuple[str, ...]] = {
     "robot": ("source", "locked_joints", "gravity"),
-    "reference": ("preset", "amplitude", "omega", "phase", "offset", "amplitude_fraction", "speed_fraction"),
+    "reference": ("type", "check_limits", *reference_config_keys()),
     "surface": ("Ts", "lam", "a", "b", "alpha", "t_delta", "eps"),
     "gains": ("H1", "H2", "margin", "rate"),
     "run": ("trials", "duration", "dt", "seed", "engine"),
@@ -223,7 +231,9 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
     unknown = sorted(set(doc) - set(SECTIONS))
     if unknown:
         raise ConfigError(f"unknown section [{unknown[0]}]; valid sections are: {', '.join(SECTIONS)}")
-    s = {name: _Section(name, doc.get(name, {}), keys) for name, keys in SECTIONS.items()}
+    # The [reference] keys come from the registry at parse time, so a type registered later is known too.
+    sections = {**SECTIONS, "reference": ("type", "check_limits", *reference_config_keys())}
+    s = {name: _Section(name, doc.get(name, {}), keys) for name, keys in sections.items()}
     robot = s["robot"]
     if not robot.has("source"):
         raise ConfigError(
@@ -265,6 +275,9 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         offset=ref.floats("offset"),
         amplitude_fraction=ref.number("amplitude_fraction", 0.15, lo=0.0, hi=0.5, lo_open=True) or 0.15,
         speed_fraction=ref.number("speed_fraction", 0.25, lo=0.0, hi=1.0, lo_open=True) or 0.25,
+        reference_type=ref.string("type", "sinusoid", choices=reference_config_types()) or "sinusoid",
+        reference_params=_reference_params(ref),
+        check_limits=ref.boolean("check_limits", True),
         Ts=sur.number("Ts", None, lo=0.0, lo_open=True),
         lam=sur.number("lam", 0.5, lo=0.0, hi=1.0, lo_open=True, hi_open=True) or 0.5,
         a=sur.number("a", 1.4, lo=0.0, lo_open=True) or 1.4,
@@ -296,6 +309,14 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
     )
     _check_consistency(config)
     return config
+
+
+def _reference_params(ref: _Section) -> dict[str, Any]:
+    """The ``[reference]`` keys of its ``type``, checked by that type (the registry's ``parse_params``)."""
+    kind = ref.string("type", "sinusoid", choices=reference_config_types()) or "sinusoid"
+    table = {k: v for k, v in ref.table.items() if k not in ("type", "check_limits")}
+    params: dict[str, Any] = reference_class(kind).parse_params(table, ref.name)
+    return params
 
 
 def _check_consistency(c: ExperimentConfig) -> None:

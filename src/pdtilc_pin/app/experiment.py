@@ -5,17 +5,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..defaults import default_gains, default_initial_states, default_reference
+from ..defaults import default_gains, default_initial_states
 from ..disturbance import SinusoidDisturbance, paper_disturbance
 from ..exceptions import ConfigError, PdtilcError, ShapeError
 from ..laws import PDTypeILC
 from ..learning import ProgressPrinter, paper_initial_states, run_ilc
-from ..reference import SinusoidReference, sample_reference
+from ..references import SinusoidReference, check_reference_limits, reference_class, sample_reference
 from ..results import ILCResult
 from ..robot import Robot, load_robot
+from ..simulate import TimeGrid
 from ..surface import PredefinedTimeSurface
 from .config import ExperimentConfig
 from .plots import write_figures
@@ -32,7 +34,7 @@ class Experiment:
 
     config: ExperimentConfig
     robot: Robot
-    reference: SinusoidReference
+    reference: Any
     surface: PredefinedTimeSurface
     law: PDTypeILC
     initial_states: np.ndarray
@@ -57,19 +59,19 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     if robot.locked_joints:
         notes.append(f"locked joints: {robot.locked_joints}")
 
-    if c.reference_preset == "paper":
-        if n != 2:
-            raise ConfigError(f"reference.preset = 'paper' is the 2-joint [sin 3t, cos 3t]; robot has {n} joints")
-        reference = SinusoidReference.paper()
-    else:
-        base = default_reference(robot, amplitude_fraction=c.amplitude_fraction, speed_fraction=c.speed_fraction)
-        parts = {k: _per_joint(getattr(c, k), n, f"reference.{k}") for k in ("amplitude", "omega", "phase", "offset")}
-        reference = SinusoidReference(**{k: (v if v is not None else getattr(base, k)) for k, v in parts.items()})
-        derived = [k for k, v in parts.items() if v is None]
-        if derived:
-            notes.append(f"reference: {', '.join(derived)} derived from the joint limits: {reference.to_dict()}")
+    reference = _build_reference(c, robot, notes)
     if reference.n != n:
         raise ConfigError(f"the reference has {reference.n} joints; the robot has {n}")
+    if c.check_limits:
+        margins = check_reference_limits(robot, reference, TimeGrid(c.duration, c.dt).times)
+        peaks = {k: getattr(margins, k)[np.isfinite(getattr(margins, k))] for k in ("position", "velocity", "torque")}
+        notes.append(
+            "reference within the joint limits; its peak share of each (|q_d − mid-range| / half-range, "
+            "|q̇_d| / v_max, |τ_d| / τ_max): "
+            + ", ".join(f"{k} {v.max():.2f}" if v.size else f"{k} (no limit)" for k, v in peaks.items())
+        )
+    else:
+        notes.append("reference limit check off (reference.check_limits = false)")
 
     Ts = c.Ts if c.Ts is not None else 0.4 * c.duration
     if c.Ts is None:
@@ -125,7 +127,24 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     return Experiment(c, robot, reference, surface, law, x0, disturbance, notes)
 
 
-def _visited_configurations(reference: SinusoidReference, x0: np.ndarray, duration: float) -> np.ndarray:
+def _build_reference(c: ExperimentConfig, robot: Robot, notes: list[str]) -> Any:
+    """The ``[reference]`` of its ``type`` (the registry's ``from_params``), noting what was derived."""
+    if c.reference_type == "sinusoid":
+        keys = ("amplitude", "omega", "phase", "offset")
+        params: dict[str, Any] = {k: list(getattr(c, k)) for k in keys if getattr(c, k) is not None}
+        params.update(preset=c.reference_preset, amplitude_fraction=c.amplitude_fraction)
+        params.update(speed_fraction=c.speed_fraction)
+        reference = SinusoidReference.from_params(params, robot=robot)
+        derived = [k for k in keys if k not in params]
+        if derived and c.reference_preset != "paper":
+            notes.append(f"reference: {', '.join(derived)} derived from the joint limits: {reference.to_dict()}")
+        return reference
+    reference = reference_class(c.reference_type).from_params(c.reference_params, robot=robot, base_dir=c.base_dir())
+    notes.append(f"reference: {c.reference_type} {reference!r}")
+    return reference
+
+
+def _visited_configurations(reference: Any, x0: np.ndarray, duration: float) -> np.ndarray:
     """Where a run goes: the reference over the trial, and from each q(0) straight to q_d(0)."""
     n = reference.n
     qd, _, _ = sample_reference(reference, np.linspace(0.0, duration, GAIN_SAMPLES), n)

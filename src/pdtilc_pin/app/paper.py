@@ -15,7 +15,7 @@ import numpy as np
 from ..disturbance import paper_disturbance
 from ..laws import PDTypeILC
 from ..learning import run_ilc
-from ..reference import SinusoidReference
+from ..references import SinusoidReference
 from ..results import ILCResult
 from ..robot import Robot, load_robot
 from ..surface import PredefinedTimeSurface

@@ -1,38 +1,19 @@
-"""Joint-space reference trajectories with analytic derivatives.
-
-A reference is any object with ``position(t)``, ``velocity(t)`` and
-``acceleration(t)`` returning joint vectors [rad, rad/s, rad/s²] at a time t [s].
-It may also offer ``sample(times) -> (qd, vd, ad)`` (each ``len(times) × n``) to be
-evaluated on a whole grid at once; :func:`sample_reference` falls back to a loop.
-"""
+"""The sinusoid reference q_d,i(t) = offset_i + amplitude_i·sin(ω_i·t + φ_i) (``type = "sinusoid"``)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from pathlib import Path
+from typing import Any, ClassVar
 
 import numpy as np
 
-from .exceptions import ParameterError, ShapeError
+from ..exceptions import ConfigError, ParameterError, ShapeError
+from ._params import Params, per_joint
+from .base import register_reference
 
-__all__ = ["Reference", "SinusoidReference", "sample_reference"]
-
-
-@runtime_checkable
-class Reference(Protocol):
-    """What the simulator needs of a reference trajectory."""
-
-    def position(self, t: float) -> np.ndarray:
-        """q_d(t) [rad]."""
-        ...
-
-    def velocity(self, t: float) -> np.ndarray:
-        """q̇_d(t) [rad/s]."""
-        ...
-
-    def acceleration(self, t: float) -> np.ndarray:
-        """q̈_d(t) [rad/s²]."""
-        ...
+__all__ = ["SinusoidReference"]
 
 
 def _as_1d(x: object, name: str) -> np.ndarray:
@@ -53,6 +34,17 @@ class SinusoidReference:
         Scalars broadcast to every joint; the joint count is the longest vector's.
 
     """
+
+    name: ClassVar[str] = "sinusoid"
+    keys: ClassVar[tuple[str, ...]] = (
+        "preset",
+        "amplitude",
+        "omega",
+        "phase",
+        "offset",
+        "amplitude_fraction",
+        "speed_fraction",
+    )
 
     # Any array-like on input; float vectors of length n after __post_init__.
     amplitude: Any
@@ -104,28 +96,44 @@ class SinusoidReference:
         """Plain lists, for metadata and config files."""
         return {k: getattr(self, k).tolist() for k in ("amplitude", "omega", "phase", "offset")}
 
+    @classmethod
+    def parse_params(cls, table: Mapping[str, Any], path: str = "reference") -> dict[str, Any]:
+        """``preset`` ("auto" or "paper"), per-joint ``amplitude`` [rad], ``omega`` [rad/s], ``phase`` [rad],
+        ``offset`` [rad], and the fractions that size the derived defaults."""  # noqa: D205, D209
+        p = Params(table, path, cls.name, cls.keys)
+        out: dict[str, Any] = {"preset": p.string("preset", "auto", ("auto", "paper"))}
+        for key in ("amplitude", "omega", "phase", "offset"):
+            if p.has(key):
+                out[key] = p.vector(key)
+        fractions = {"amplitude_fraction": (0.15, 0.5), "speed_fraction": (0.25, 1.0)}
+        for key, (default, hi) in fractions.items():
+            value = p.number(key, default, lo=0.0, lo_open=True)
+            if value is not None and value > hi:
+                raise ConfigError(f"{p.key(key)} must lie in (0.0, {hi}], got {value!r}")
+            out[key] = value
+        return out
 
-def sample_reference(reference: Any, times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Evaluate any reference on ``times`` and check it gives n joints."""
-    times = np.asarray(times, dtype=float)
-    if hasattr(reference, "sample"):
-        qd, vd, ad = (np.asarray(x, dtype=float) for x in reference.sample(times))
-    else:
-        for method in ("position", "velocity", "acceleration"):
-            if not callable(getattr(reference, method, None)):
-                raise ShapeError(
-                    f"reference {reference!r} has no {method}(t) method; a reference needs "
-                    "position(t), velocity(t) and acceleration(t)"
-                )
-        qd = np.array([reference.position(t) for t in times], dtype=float)
-        vd = np.array([reference.velocity(t) for t in times], dtype=float)
-        ad = np.array([reference.acceleration(t) for t in times], dtype=float)
-    for name, arr in (("position", qd), ("velocity", vd), ("acceleration", ad)):
-        if arr.shape != (len(times), n):
-            raise ShapeError(
-                f"reference {name} gives shape {arr.shape[1:] if arr.ndim > 1 else arr.shape} per sample; "
-                f"the robot has {n} joints, so ({n},) is expected"
-            )
-        if not np.all(np.isfinite(arr)):
-            raise ParameterError(f"reference {name} is not finite at t = {times[~np.isfinite(arr).all(1)][0]} s")
-    return qd, vd, ad
+    @classmethod
+    def from_params(
+        cls, params: Mapping[str, Any], *, robot: Any, base_dir: str | Path | None = None, path: str = "reference"
+    ) -> SinusoidReference:
+        """The paper's preset, or :func:`~pdtilc_pin.defaults.default_reference` with the given keys overriding."""
+        from ..defaults import default_reference
+
+        p = cls.parse_params(params, path)
+        n = robot.nv
+        if p["preset"] == "paper":
+            if n != 2:
+                raise ConfigError(f"{path}.preset = 'paper' is the 2-joint [sin 3t, cos 3t]; robot has {n} joints")
+            return cls.paper()
+        base = default_reference(robot, amplitude_fraction=p["amplitude_fraction"], speed_fraction=p["speed_fraction"])
+        parts = {k: per_joint(p.get(k), n, f"{path}.{k}") for k in ("amplitude", "omega", "phase", "offset")}
+        return cls(**{k: (v if v is not None else getattr(base, k)) for k, v in parts.items()})
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any]) -> SinusoidReference:
+        """Inverse of :meth:`to_dict`."""
+        return cls(**{k: doc[k] for k in ("amplitude", "omega", "phase", "offset")})
+
+
+register_reference(SinusoidReference)
