@@ -39,7 +39,7 @@ __all__ = [
     "sample_reference",
 ]
 
-REFERENCES: dict[str, type] = {}
+REFERENCES: dict[str, type[Any]] = {}
 """Registered reference types: config ``type`` name → class."""
 
 _CONTRACT = ("parse_params", "from_params", "to_dict", "from_dict", "position", "velocity", "acceleration")
@@ -62,7 +62,7 @@ class Reference(Protocol):
         ...
 
 
-def register_reference(cls: type) -> type:
+def register_reference(cls: type[Any]) -> type[Any]:
     """Add a reference type to :data:`REFERENCES` (usable as a class decorator).
 
     Raises:
@@ -88,7 +88,7 @@ def register_reference(cls: type) -> type:
     return cls
 
 
-def reference_class(name: str) -> type:
+def reference_class(name: str) -> type[Any]:
     """The registered class of a reference type name."""
     try:
         return REFERENCES[name]
@@ -98,14 +98,14 @@ def reference_class(name: str) -> type:
 
 def reference_config_types() -> tuple[str, ...]:
     """The registered types a config may name: those with config keys (``sampled`` has none)."""
-    return tuple(name for name, cls in REFERENCES.items() if cls.keys)  # type: ignore[attr-defined]
+    return tuple(name for name, cls in REFERENCES.items() if cls.keys)
 
 
 def reference_config_keys() -> tuple[str, ...]:
     """Every key some registered type accepts, in registration order (for ``[reference]``)."""
     keys: dict[str, None] = {}
     for cls in REFERENCES.values():
-        keys.update(dict.fromkeys(cls.keys))  # type: ignore[attr-defined]
+        keys.update(dict.fromkeys(cls.keys))
     return tuple(keys)
 
 
@@ -118,10 +118,10 @@ def reference_from_dict(doc: Mapping[str, Any]) -> Any:
         raise ParameterError(
             f"reference type {doc['type']!r} is not registered here; known types are: {', '.join(REFERENCES)}"
         )
-    return cls.from_dict({k: v for k, v in doc.items() if k != "type"})  # type: ignore[attr-defined]
+    return cls.from_dict({k: v for k, v in doc.items() if k != "type"})
 
 
-def describe_reference(reference: object, times: np.ndarray) -> dict[str, Any] | None:
+def describe_reference(reference: Any, times: np.ndarray) -> dict[str, Any] | None:
     """Metadata that rebuilds ``reference`` with :func:`reference_from_dict`.
 
     A registered type gives ``{"type": name, **to_dict()}``; any other object (a user's
@@ -131,12 +131,12 @@ def describe_reference(reference: object, times: np.ndarray) -> dict[str, Any] |
     if reference is None:
         return None
     cls = type(reference)
-    if REFERENCES.get(getattr(cls, "name", None)) is cls:  # type: ignore[arg-type]
-        return {"type": cls.name, **reference.to_dict()}  # type: ignore[attr-defined]
+    if REFERENCES.get(str(getattr(cls, "name", ""))) is cls:
+        return {"type": cls.name, **reference.to_dict()}
     from .sampled import SampledReference
 
     times = np.asarray(times, dtype=float)
-    first = np.atleast_1d(np.asarray(reference.position(0.0), dtype=float))  # type: ignore[attr-defined]
+    first = np.atleast_1d(np.asarray(reference.position(0.0), dtype=float))
     qd, vd, ad = sample_reference(reference, times, len(first))
     sampled = SampledReference(
         times, qd, vd, ad, ends="free", source=f"{cls.__module__}.{cls.__qualname__}", joint_names=None

@@ -208,8 +208,11 @@ def read_trajectory_csv(
                 raise ConfigError(f"{label}, line {line}, column {header[c]!r}: {cell!r} is not a finite number")
             values[r, c] = x
     if len(values) < min_rows:
-        raise ConfigError(f"{label}: {len(values)} data rows; the trajectory needs at least {min_rows}")
-    times = values[:, 0]
+        raise ConfigError(
+            f"{label}: {len(values)} data row{'s' if len(values) != 1 else ''}; "
+            f"the trajectory needs at least {min_rows}"
+        )
+    times = [float(x) for x in values[:, 0]]
     if times[0] != 0.0:
         raise ConfigError(f"{label}, line {rows[1][0]}: the first time is {times[0]!r} s; it must be 0")
     for r in range(1, len(times)):
@@ -223,7 +226,7 @@ def read_trajectory_csv(
     positions = values[:, order] * scale
     if units == "rad":
         _refuse_degrees(positions, robot, label, units_key)
-    return times, positions
+    return np.array(times), positions
 
 
 def _refuse_degrees(positions: np.ndarray, robot: Any, label: str, units_key: str) -> None:
