@@ -13,7 +13,7 @@ SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py") if not p.name.startswith(
 
 
 def test_every_example_has_a_config():
-    assert set(SCRIPTS) == {"two_link.py", "ur5.py", "panda.py", "three_dof.py"}
+    assert set(SCRIPTS) == {"two_link.py", "ur5.py", "panda.py", "three_dof.py", "ur5_csv.py", "ur5_waypoints.py"}
     for script in SCRIPTS:
         assert (EXAMPLES / script.replace(".py", ".toml")).is_file()
         assert 'if __name__ == "__main__":' in (EXAMPLES / script).read_text()
