@@ -490,3 +490,21 @@ def test_each_type_learns(kind, robot_name, tmp_path):
     mae = result.mae_after_ts.mean(axis=1)
     assert mae[1:].min() <= mae[0] / 100, mae
     assert mae[-1] <= mae[0] / 10, mae
+
+
+def test_the_readme_custom_reference_runs_and_is_saved_by_its_samples(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## References", 1)[1].split("\n## ", 1)[0]
+    code = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    scope: dict = {"__name__": "__main__"}
+    exec(compile(code, "README.md", "exec"), scope)
+    result = p.ILCResult.load(tmp_path / "circle_run")
+    meta = result.meta["reference"]
+    assert meta["type"] == "sampled" and meta["source"] == "__main__.Circle"
+    trial = result.trials[-1]
+    np.testing.assert_allclose(saved_reference(result.meta).sample(trial.t)[0], trial.q - trial.e, atol=1e-12)
+    mae = result.mae_after_ts.mean(axis=1)
+    assert mae[-1] < mae[0] / 100, mae  # 3.5e-4 → 3.7e-7 rad when written
