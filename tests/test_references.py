@@ -386,6 +386,14 @@ def test_degenerate_urdf_limits_warn_and_the_defaults_still_move_the_arm():
     np.testing.assert_allclose(ref.omega, [1.0, 0.7])
     # And the limit check does not refuse it (no usable limit on these joints).
     check_reference_limits(robot, ref, np.linspace(0.0, 5.0, 501))
+    # End to end: a config naming only the URDF builds a moving reference, and says why.
+    with pytest.warns(DegenerateLimitsWarning):
+        exp = build_experiment(parse_config({"robot": {"source": str(robot.urdf_path)}}))
+    np.testing.assert_allclose(exp.reference.amplitude, 0.5)
+    assert (
+        "degenerate URDF limits (treated as absent): lower = upper on ['joint1', 'joint2'], "
+        "zero velocity on ['joint1', 'joint2']"
+    ) in exp.notes
 
 
 def test_a_sane_urdf_gives_no_degenerate_warning():

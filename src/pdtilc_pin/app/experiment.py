@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ..defaults import default_gains, default_initial_states
+from ..defaults import default_gains, default_initial_states, degenerate_limits
 from ..disturbance import SinusoidDisturbance, paper_disturbance
 from ..exceptions import ConfigError, PdtilcError, ShapeError
 from ..laws import PDTypeILC
@@ -59,9 +59,13 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     if robot.locked_joints:
         notes.append(f"locked joints: {robot.locked_joints}")
 
+    flat, still = degenerate_limits(robot)
+    if flat or still:
+        notes.append(f"degenerate URDF limits (treated as absent): lower = upper on {flat}, zero velocity on {still}")
     reference = _build_reference(c, robot, notes)
-    if reference.n != n:
-        raise ConfigError(f"the reference has {reference.n} joints; the robot has {n}")
+    ref_n = len(np.atleast_1d(reference.position(0.0)))
+    if ref_n != n:
+        raise ConfigError(f"the reference has {ref_n} joints; the robot has {n}")
     if c.check_limits:
         margins = check_reference_limits(robot, reference, TimeGrid(c.duration, c.dt).times)
         peaks = {k: getattr(margins, k)[np.isfinite(getattr(margins, k))] for k in ("position", "velocity", "torque")}
@@ -146,7 +150,7 @@ def _build_reference(c: ExperimentConfig, robot: Robot, notes: list[str]) -> Any
 
 def _visited_configurations(reference: Any, x0: np.ndarray, duration: float) -> np.ndarray:
     """Where a run goes: the reference over the trial, and from each q(0) straight to q_d(0)."""
-    n = reference.n
+    n = x0.shape[1] // 2
     qd, _, _ = sample_reference(reference, np.linspace(0.0, duration, GAIN_SAMPLES), n)
     start = reference.position(0.0)
     paths = [q0 + s * (start - q0) for q0 in x0[:, :n] for s in np.linspace(0.0, 1.0, 5)]
