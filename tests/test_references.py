@@ -516,3 +516,32 @@ def test_the_readme_custom_reference_runs_and_is_saved_by_its_samples(tmp_path, 
     np.testing.assert_allclose(saved_reference(result.meta).sample(trial.t)[0], trial.q - trial.e, atol=1e-12)
     mae = result.mae_after_ts.mean(axis=1)
     assert mae[-1] < mae[0] / 100, mae  # 3.5e-4 → 3.7e-7 rad when written
+
+
+def test_waypoint_and_min_jerk_keys_in_degrees_and_defaults():
+    robot = p.load_robot("ur5")
+    rad = {"times": [0.0, 1.0, 2.0], "positions": [UR5_HOME, [0.3, -1.2, 1.0, -1.0, -1.2, 0.2], UR5_HOME]}
+    deg = {
+        "times": rad["times"],
+        "positions": np.degrees(rad["positions"]).tolist(),
+        "velocities": [[0.0] * 6, [5.0] * 6, [0.0] * 6],
+        "units": "deg",
+    }
+    a = WaypointReference.from_params(rad, robot=robot)
+    b = WaypointReference.from_params(deg, robot=robot)
+    np.testing.assert_allclose(b.positions, a.positions, atol=1e-12)
+    np.testing.assert_allclose(b.velocity(1.0), np.radians(5.0), atol=1e-12)
+    assert b.velocities is not None and a.velocities is None
+    with pytest.raises(ConfigError) as err:
+        WaypointReference.from_params({**rad, "positions": [[0.0, 0.0]] * 3}, robot=robot)
+    assert str(err.value) == (
+        "reference.positions rows have 2 entries; robot 'ur5' has 6 joints ['shoulder_pan_joint', "
+        "'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint', 'wrist_2_joint', 'wrist_3_joint']"
+    )
+    mj = MinJerkReference.from_params({"goal": [10.0], "move_time": 2.0, "units": "deg"}, robot=robot)
+    np.testing.assert_allclose(mj.start, p.defaults.home_configuration(robot))
+    np.testing.assert_allclose(mj.goal, np.radians(10.0))
+    np.testing.assert_allclose(mj.position(5.0), mj.goal)
+    with pytest.raises(ConfigError) as err:
+        MinJerkReference.from_params({"goal": [0.1, 0.2], "move_time": 2.0}, robot=robot)
+    assert str(err.value) == "reference.goal has 2 entries; the robot has 6 joints (give 1 or 6)"

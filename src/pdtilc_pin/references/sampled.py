@@ -27,7 +27,7 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.interpolate import BPoly, make_interp_spline
 
-from ..exceptions import ParameterError, ShapeError
+from ..exceptions import ConfigError, ParameterError, ShapeError
 from .base import register_reference
 
 __all__ = ["ENDS", "SampledReference"]
@@ -196,8 +196,6 @@ class SampledReference:
     @classmethod
     def parse_params(cls, table: Mapping[str, Any], path: str = "reference") -> dict[str, Any]:
         """Not a config type: a sampled reference comes from metadata or Python."""
-        from ..exceptions import ConfigError
-
         raise ConfigError(f"{path}.type = 'sampled' is set from Python or saved runs, not from a config file")
 
     @classmethod
@@ -205,8 +203,7 @@ class SampledReference:
         cls, params: Mapping[str, Any], *, robot: Any, base_dir: str | Path | None = None, path: str = "reference"
     ) -> SampledReference:
         """Not a config type (see :meth:`parse_params`)."""
-        cls.parse_params(params, path)
-        raise AssertionError("unreachable")  # pragma: no cover
+        raise ConfigError(f"{path}.type = 'sampled' is set from Python or saved runs, not from a config file")
 
     def __repr__(self) -> str:
         return (

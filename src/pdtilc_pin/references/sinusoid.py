@@ -98,8 +98,12 @@ class SinusoidReference:
 
     @classmethod
     def parse_params(cls, table: Mapping[str, Any], path: str = "reference") -> dict[str, Any]:
-        """``preset`` ("auto" or "paper"), per-joint ``amplitude`` [rad], ``omega`` [rad/s], ``phase`` [rad],
-        ``offset`` [rad], and the fractions that size the derived defaults."""  # noqa: D205, D209
+        """Check ``preset``, the per-joint lists and the fractions (no robot needed).
+
+        Keys: ``preset`` ("auto" or "paper"), ``amplitude`` [rad], ``omega`` [rad/s],
+        ``phase`` [rad], ``offset`` [rad] (1 or n entries each), ``amplitude_fraction`` in
+        (0, 0.5] and ``speed_fraction`` in (0, 1] (see :func:`~pdtilc_pin.defaults.default_reference`).
+        """
         p = Params(table, path, cls.name, cls.keys)
         out: dict[str, Any] = {"preset": p.string("preset", "auto", ("auto", "paper"))}
         for key in ("amplitude", "omega", "phase", "offset"):
