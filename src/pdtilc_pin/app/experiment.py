@@ -42,14 +42,6 @@ class Experiment:
     notes: list[str] = field(default_factory=list)
 
 
-def _per_joint(values: tuple[float, ...] | None, n: int, key: str) -> np.ndarray | None:
-    if values is None:
-        return None
-    if len(values) not in (1, n):
-        raise ConfigError(f"{key} has {len(values)} entries; the robot has {n} joints (give 1 or {n})")
-    return np.broadcast_to(np.asarray(values, dtype=float), (n,)).copy()
-
-
 def build_experiment(config: ExperimentConfig) -> Experiment:
     """Load the robot and derive every default the config leaves open."""
     c = config
