@@ -138,10 +138,17 @@ def describe_reference(reference: Any, times: np.ndarray) -> dict[str, Any] | No
     times = np.asarray(times, dtype=float)
     first = np.atleast_1d(np.asarray(reference.position(0.0), dtype=float))
     qd, vd, ad = sample_reference(reference, times, len(first))
-    sampled = SampledReference(
-        times, qd, vd, ad, ends="free", source=f"{cls.__module__}.{cls.__qualname__}", joint_names=None
-    )
-    return {"type": SampledReference.name, **sampled.to_dict()}
+    # The dict SampledReference.to_dict() would give, without building the interpolant here.
+    return {
+        "type": SampledReference.name,
+        "times": times.tolist(),
+        "positions": qd.tolist(),
+        "velocities": vd.tolist(),
+        "accelerations": ad.tolist(),
+        "ends": "free",
+        "source": f"{cls.__module__}.{cls.__qualname__}",
+        "joint_names": None,
+    }
 
 
 def sample_reference(reference: Any, times: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -25,12 +25,12 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.interpolate import BPoly, make_interp_spline
+from scipy.interpolate import PPoly, make_interp_spline
 
 from ..exceptions import ConfigError, ParameterError, ShapeError
 from .base import register_reference
 
-__all__ = ["ENDS", "SampledReference"]
+__all__ = ["ENDS", "SampledReference", "quintic_hermite"]
 
 ENDS = ("rest", "free")
 """``rest``: q̇ = q̈ = 0 at the first and last sample; ``free``: not-a-knot ends."""
@@ -66,6 +66,24 @@ def _samples(values: object, m: int, what: str, n: int | None = None) -> np.ndar
         i, j = np.argwhere(~np.isfinite(arr))[0]
         raise ParameterError(f"{what} must be finite; sample {i + 1}, joint {j + 1} is {arr[i, j]!r}")
     return arr
+
+
+def quintic_hermite(t: np.ndarray, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> PPoly:
+    """The piecewise quintic matching q, q̇, q̈ at every t_i (m samples × n joints), as a scipy ``PPoly``.
+
+    On [t_i, t_i + h] with τ = t − t_i: q(τ) = q_i + v_i·τ + a_i·τ²/2 + c3·τ³ + c4·τ⁴ + c5·τ⁵, where, with
+    Δ = q_{i+1} − q_i − v_i·h − a_i·h²/2, Δv = v_{i+1} − v_i − a_i·h and Δa = a_{i+1} − a_i,
+    c3 = (10Δ − 4Δv·h + Δa·h²/2)/h³, c4 = (−15Δ + 7Δv·h − Δa·h²)/h⁴, c5 = (6Δ − 3Δv·h + Δa·h²/2)/h⁵.
+    """
+    h = np.diff(t)[:, None]
+    q0, v0, a0 = q[:-1], v[:-1], a[:-1]
+    dq = q[1:] - q0 - v0 * h - 0.5 * a0 * h**2
+    dv = v[1:] - v0 - a0 * h
+    da = a[1:] - a0
+    c3 = (10.0 * dq - 4.0 * dv * h + 0.5 * da * h**2) / h**3
+    c4 = (-15.0 * dq + 7.0 * dv * h - da * h**2) / h**4
+    c5 = (6.0 * dq - 3.0 * dv * h + 0.5 * da * h**2) / h**5
+    return PPoly(np.stack([c5, c4, c3, 0.5 * a0, v0, q0]), t)
 
 
 class SampledReference:
@@ -132,7 +150,7 @@ class SampledReference:
             a = np.gradient(v, t, axis=0)
             if self.ends == "rest":
                 a[0] = a[-1] = 0.0
-        return BPoly.from_derivatives(t, np.stack([q, v, a], axis=1))
+        return quintic_hermite(t, q, v, a)
 
     @property
     def n(self) -> int:
