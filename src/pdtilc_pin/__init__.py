@@ -9,12 +9,14 @@ from .disturbance import PaperDisturbance, paper_disturbance
 from .exceptions import (
     ConfigError,
     ConvergenceConditionWarning,
+    DegenerateLimitsWarning,
     DivergenceError,
     KernelUnavailableError,
     NoActuatedJointError,
     ParameterError,
     PdtilcError,
     PdtilcWarning,
+    ReferenceLimitError,
     ResultFormatError,
     RobotFileNotFoundError,
     RobotLoadError,
@@ -27,7 +29,18 @@ from .exceptions import (
 from .laws import LAWS, ArimotoILC, ComputedTorque, LearningLaw, PDFeedback, PDTypeILC, QFilter, register_law
 from .learning import paper_initial_states, run_ilc
 from .metrics import TrialMetrics
-from .reference import Reference, SinusoidReference
+from .references import (
+    REFERENCES,
+    CsvReference,
+    MinJerkReference,
+    Reference,
+    SampledReference,
+    SinusoidReference,
+    WaypointReference,
+    check_reference_limits,
+    reference_from_dict,
+    register_reference,
+)
 from .results import ILCResult
 from .robot import Robot, available_robots, load_robot
 from .simulate import Trial
@@ -42,12 +55,16 @@ __all__ = [
     "PDFeedback",
     "QFilter",
     "register_law",
+    "REFERENCES",
     "ConfigError",
     "ConvergenceConditionWarning",
+    "CsvReference",
+    "DegenerateLimitsWarning",
     "DivergenceError",
     "KernelUnavailableError",
     "ILCResult",
     "LearningLaw",
+    "MinJerkReference",
     "NoActuatedJointError",
     "PDTypeILC",
     "PaperDisturbance",
@@ -56,10 +73,12 @@ __all__ = [
     "PdtilcWarning",
     "PredefinedTimeSurface",
     "Reference",
+    "ReferenceLimitError",
     "ResultFormatError",
     "Robot",
     "RobotFileNotFoundError",
     "RobotLoadError",
+    "SampledReference",
     "ShapeError",
     "SinusoidReference",
     "Trial",
@@ -69,9 +88,13 @@ __all__ = [
     "UnknownJointError",
     "UnknownRobotError",
     "UnsupportedJointError",
+    "WaypointReference",
     "available_robots",
+    "check_reference_limits",
     "load_robot",
     "paper_disturbance",
     "paper_initial_states",
+    "reference_from_dict",
+    "register_reference",
     "run_ilc",
 ]

@@ -30,7 +30,7 @@ from .disturbance import check_state_disturbance, depends_on_state, sample_distu
 from .exceptions import DivergenceError, ParameterError, PdtilcWarning, ShapeError
 from .laws import FeedbackForm, LearningLaw, Signals
 from .laws.base import eigenvalues_minv_times, inverse_sqrt
-from .reference import sample_reference
+from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
 
