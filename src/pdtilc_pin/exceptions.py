@@ -81,3 +81,58 @@ class PdtilcWarning(UserWarning):
 
 class ConvergenceConditionWarning(PdtilcWarning):
     """Theorem 3's condition ρ((I − M⁻¹·H2)⁻¹) < 1 failed somewhere along a trial."""
+
+
+class MemoryLimitError(ParameterError, MemoryError):
+    """A run whose arrays would need more memory than the limit (the message gives both numbers).
+
+    Attributes:
+        needed: estimated bytes; limit: the limit [bytes].
+
+    """
+
+    def __init__(self, message: str, *, needed: int, limit: int) -> None:
+        super().__init__(message)
+        self.needed = needed
+        self.limit = limit
+
+
+class DisturbanceError(PdtilcError, RuntimeError):
+    """A disturbance d(t) that raised or returned non-finite torques.
+
+    Attributes:
+        trial: 1-based trial (``None`` when sampled outside a run); time: t [s] of the bad value;
+        partial: the learning result of the trials finished before (or ``None``).
+
+    """
+
+    def __init__(self, message: str, *, trial: int | None = None, time: float, partial: Any = None) -> None:
+        super().__init__(message)
+        self.trial = trial
+        self.time = time
+        self.partial = partial
+
+
+class OutputFolderError(PdtilcError, OSError):
+    """An output folder that cannot be created or written (or is a file)."""
+
+
+class FolderLockedError(OutputFolderError):
+    """An output folder locked by another run (the message names the holder).
+
+    Attributes:
+        holder: pid, host, command and start time of the holder, as recorded in its lock file.
+
+    """
+
+    def __init__(self, message: str, *, holder: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.holder = holder or {}
+
+
+class ResumeError(PdtilcError, ValueError):
+    """A checkpoint that cannot be resumed: missing, or from another configuration."""
+
+
+class MissingInertiaError(RobotLoadError, ValueError):
+    """A moving link without mass or inertia, so M(q) is singular (the message names the link)."""

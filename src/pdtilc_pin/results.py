@@ -6,18 +6,28 @@ Folder layout written by :meth:`ILCResult.save`:
   :attr:`Trial.ARRAYS` (float64, bit-exact);
 - ``metrics.json``: ``{"format": 1, "meta": {...}, "trials": [{"trial": k, ...}, ...]}``
   with the per-trial metric dicts under the names of :class:`TrialMetrics`.
+
+A checkpoint (:meth:`ILCResult.save_trials_from`) has ``"layout": "per-trial"`` in
+``metrics.json`` and one ``trial{k}.npz`` per trial instead of ``trials.npz``.
+Saves are atomic (see :mod:`pdtilc_pin.storage`) and :meth:`ILCResult.load` checks
+every file against the format before returning.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import zipfile
+import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .exceptions import ResultFormatError
+from . import storage
+from .exceptions import OutputFolderError, PdtilcError, ResultFormatError
 from .metrics import TrialMetrics
 from .simulate import Trial
 from .surface import PredefinedTimeSurface
@@ -146,49 +156,265 @@ class ILCResult:
         return self._stack("rho_max")
 
     # -- persistence -----------------------------------------------------------------
+    def _metrics_doc(self, layout: str) -> dict[str, Any]:
+        doc: dict[str, Any] = {"format": FORMAT_VERSION, "meta": self.meta}
+        if layout != LAYOUT_SINGLE:
+            doc["layout"] = layout
+        doc["trials"] = [{"trial": k, **m.to_dict()} for k, m in enumerate(self.metrics, start=1)]
+        return doc
+
+    def _arrays(self, ks: Iterable[int]) -> dict[str, np.ndarray]:
+        return {f"trial{k}_{name}": getattr(self.trials[k - 1], name) for k in ks for name in Trial.ARRAYS}
+
     def save(self, folder: str | Path) -> Path:
-        """Write ``trials.npz`` and ``metrics.json`` into ``folder`` (created if needed)."""
+        """Write ``trials.npz`` and ``metrics.json`` into ``folder``, atomically.
+
+        Both files are written into a hidden folder beside ``folder``, flushed to disk, and
+        the folder is then renamed into place: a reader (or a run killed at any instant)
+        finds either the previous complete result or the new complete one, never a mix.
+        """
         folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        arrays = {
-            f"trial{k}_{name}": getattr(trial, name)
-            for k, trial in enumerate(self.trials, start=1)
-            for name in Trial.ARRAYS
-        }
-        # Uncompressed: float64 trajectories barely compress (29 MB → 23 MB) and zlib costs seconds.
-        np.savez(folder / "trials.npz", **arrays)
-        doc = {
-            "format": FORMAT_VERSION,
-            "meta": self.meta,
-            "trials": [{"trial": k, **m.to_dict()} for k, m in enumerate(self.metrics, start=1)],
-        }
-        (folder / "metrics.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        if folder.exists() and not folder.is_dir():
+            raise OutputFolderError(f"cannot save a result into {str(folder)!r}: it is a file, not a folder")
+        try:
+            folder.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OutputFolderError(f"cannot create the folder {str(folder.parent)!r}: {err}") from err
+        try:
+            with storage.staged_folder(folder) as staging:
+                # Uncompressed: float64 trajectories barely compress (29 MB → 23 MB) and zlib costs seconds.
+                arrays = self._arrays(range(1, len(self) + 1))
+                storage.atomic_write(staging / NPZ_NAME, lambda fh: np.savez(fh, **arrays))
+                storage.fault_point("save-npz")
+                doc = json.dumps(self._metrics_doc(LAYOUT_SINGLE), indent=2) + "\n"
+                storage.atomic_write(staging / METRICS_NAME, doc)
+                storage.replace_folder(staging, folder)
+        except OSError as err:
+            raise OutputFolderError(f"cannot save the result into {str(folder)!r}: {err}") from err
+        return folder
+
+    def save_trials_from(self, folder: str | Path, first: int = 1) -> Path:
+        """Checkpoint layout: write ``trial{k}.npz`` for k = first..K, then ``metrics.json``, each atomically.
+
+        Trials already on disk (k < first) are kept, so saving after every trial costs one
+        trial's arrays. ``metrics.json`` is replaced last: it names the trials that count, and a
+        ``trial{k}.npz`` written before a kill but not yet named there is ignored (and rewritten).
+        """
+        folder = Path(folder)
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            for k in range(max(1, int(first)), len(self) + 1):
+                arrays = self._arrays([k])
+                storage.atomic_write(folder / f"trial{k}.npz", lambda fh, a=arrays: np.savez(fh, **a))
+            storage.fault_point("checkpoint-json")
+            doc = json.dumps(self._metrics_doc(LAYOUT_PER_TRIAL), indent=2) + "\n"
+            storage.atomic_write(folder / METRICS_NAME, doc)
+        except OSError as err:
+            raise OutputFolderError(f"cannot write the checkpoint into {str(folder)!r}: {err}") from err
         return folder
 
     @classmethod
     def load(cls, folder: str | Path) -> ILCResult:
-        """Read a folder written by :meth:`save`."""
+        """Read a folder written by :meth:`save` (or :meth:`save_trials_from`), checking everything.
+
+        Raises:
+            ResultFormatError: a missing, truncated, empty or foreign file; a ``metrics.json``
+                that is not an object or lacks a field; arrays of the wrong shape or non-finite
+                where the format forbids it; trial counts that differ between the files. The
+                message names the file and the problem.
+
+        """
         folder = Path(folder)
-        metrics_path, npz_path = folder / "metrics.json", folder / "trials.npz"
-        for path in (metrics_path, npz_path):
-            if not path.is_file():
-                raise ResultFormatError(f"{folder} is not a saved ILC result: {path.name} is missing")
-        try:
-            doc = json.loads(metrics_path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as err:
-            raise ResultFormatError(f"{metrics_path} is not valid JSON: {err}") from err
-        if doc.get("format") != FORMAT_VERSION or "trials" not in doc:
+        metrics_path = folder / METRICS_NAME
+        if not folder.is_dir():
+            raise ResultFormatError(f"{str(folder)!r} is not a saved ILC result: it is not a folder")
+        doc = _read_metrics(metrics_path)
+        meta = _check_meta(doc["meta"], metrics_path)
+        n = len(meta["joint_names"])
+        samples = int(round(meta["duration"] / meta["dt"])) + 1
+        entries = doc["trials"]
+        result = cls(meta=meta)
+        layout = doc.get("layout", LAYOUT_SINGLE)
+        if layout == LAYOUT_SINGLE:
+            with _open_npz(folder / NPZ_NAME) as npz:
+                found = _trial_numbers(npz.files, folder / NPZ_NAME)
+                if found != set(range(1, len(entries) + 1)):
+                    raise ResultFormatError(
+                        f"{folder / NPZ_NAME} holds trials {_ranges(found)} but {metrics_path} lists "
+                        f"{len(entries)} trial(s): the two files do not belong together"
+                    )
+                for k, entry in enumerate(entries, start=1):
+                    trial = _read_trial(npz, k, n, samples, folder / NPZ_NAME)
+                    result.append(trial, _read_metrics_entry(entry, k, n, metrics_path))
+        elif layout == LAYOUT_PER_TRIAL:
+            for k, entry in enumerate(entries, start=1):
+                path = folder / f"trial{k}.npz"
+                with _open_npz(path) as npz:
+                    if _trial_numbers(npz.files, path) != {k}:
+                        raise ResultFormatError(f"{path} does not hold exactly the arrays of trial {k}")
+                    trial = _read_trial(npz, k, n, samples, path)
+                result.append(trial, _read_metrics_entry(entry, k, n, metrics_path))
+        else:
             raise ResultFormatError(
-                f"{metrics_path} has format {doc.get('format')!r}; this version reads format {FORMAT_VERSION}"
+                f"{metrics_path}: layout {layout!r} is unknown; "
+                f"valid layouts are {LAYOUT_SINGLE!r}, {LAYOUT_PER_TRIAL!r}"
             )
-        result = cls(meta=doc.get("meta", {}))
-        with np.load(npz_path) as npz:
-            for entry in doc["trials"]:
-                k = entry["trial"]
-                try:
-                    trial = Trial(**{name: npz[f"trial{k}_{name}"] for name in Trial.ARRAYS})
-                except KeyError as err:
-                    raise ResultFormatError(f"{npz_path} lacks the arrays of trial {k}: {err}") from err
-                metrics = TrialMetrics.from_dict({key: v for key, v in entry.items() if key != "trial"})
-                result.append(trial, metrics)
         return result
+
+
+NPZ_NAME, METRICS_NAME = "trials.npz", "metrics.json"
+LAYOUT_SINGLE, LAYOUT_PER_TRIAL = "single", "per-trial"
+
+# Arrays that must be finite: everything but ρ (NaN for laws without it, inf where 1 − μ = 0).
+_FINITE_ARRAYS = frozenset(Trial.ARRAYS) - {"rho"}
+# Metric fields: (per joint?, allowed non-finite values).
+_METRIC_FIELDS: dict[str, tuple[bool, str]] = {
+    "mae_after_ts": (True, ""),
+    "max_error_after_ts": (True, ""),
+    "rms_surface": (True, ""),
+    "settling_time": (True, "inf"),
+    "settling_bound": (True, ""),
+    "peak_torque": (True, ""),
+    "peak_torque_after_transient": (True, "nan"),
+    "rho_max": (False, "nan inf"),
+    "settle_tol": (False, ""),
+    "transient_s": (False, ""),
+}
+
+
+def _read_metrics(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ResultFormatError(f"{str(path.parent)!r} is not a saved ILC result: {path.name} is missing")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise ResultFormatError(f"{path} is not valid JSON: {err}") from err
+    if not isinstance(doc, dict):
+        raise ResultFormatError(f"{path} must hold a JSON object with format, meta and trials; got a {_kind(doc)}")
+    if doc.get("format") != FORMAT_VERSION:
+        raise ResultFormatError(f"{path} has format {doc.get('format')!r}; this version reads format {FORMAT_VERSION}")
+    for key, kind in (("meta", dict), ("trials", list)):
+        if key not in doc:
+            raise ResultFormatError(f"{path} lacks the field {key!r} (it has {sorted(doc)})")
+        if not isinstance(doc[key], kind):
+            raise ResultFormatError(f"{path}: {key!r} must be a JSON {kind.__name__}, got a {_kind(doc[key])}")
+    return doc
+
+
+def _kind(value: object) -> str:
+    return {dict: "object", list: "list", str: "string", bool: "boolean", type(None): "null"}.get(
+        type(value), type(value).__name__
+    )
+
+
+def _positive(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+
+
+def _check_meta(meta: dict[str, Any], path: Path) -> dict[str, Any]:
+    names = meta.get("joint_names")
+    if not isinstance(names, list) or not names or not all(isinstance(x, str) for x in names):
+        raise ResultFormatError(f"{path}: meta.joint_names must be a non-empty list of joint names, got {names!r}")
+    for key in ("dt", "duration"):
+        if not _positive(meta.get(key)):
+            raise ResultFormatError(f"{path}: meta.{key} must be a positive number [s], got {meta.get(key)!r}")
+    steps = meta["duration"] / meta["dt"]
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        raise ResultFormatError(f"{path}: meta.duration / meta.dt = {steps!r} is not a whole number of steps")
+    surface = meta.get("surface")
+    if not isinstance(surface, dict):
+        raise ResultFormatError(f"{path}: meta.surface must be an object of surface parameters, got {surface!r}")
+    try:
+        PredefinedTimeSurface(**surface)
+    except (PdtilcError, TypeError) as err:
+        raise ResultFormatError(f"{path}: meta.surface is not a valid surface: {err}") from err
+    return meta
+
+
+def _open_npz(path: Path) -> Any:
+    if not path.is_file():
+        raise ResultFormatError(f"{str(path.parent)!r} is not a saved ILC result: {path.name} is missing")
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        raise ResultFormatError(f"{path} is not a readable .npz archive (truncated, empty or not npz): {err}") from err
+    if not isinstance(npz, np.lib.npyio.NpzFile):
+        raise ResultFormatError(f"{path} is a single .npy array, not an .npz archive of trials")
+    return npz
+
+
+def _trial_numbers(keys: Iterable[str], path: Path) -> set[int]:
+    found = set()
+    for key in keys:
+        head, _, name = key.partition("_")
+        if not head.startswith("trial") or not head[5:].isdigit() or name not in Trial.ARRAYS:
+            raise ResultFormatError(
+                f"{path} holds an array {key!r} that is not trial{{k}}_{{{'|'.join(Trial.ARRAYS)}}}"
+            )
+        found.add(int(head[5:]))
+    return found
+
+
+def _ranges(ks: set[int]) -> str:
+    return f"{min(ks)}..{max(ks)} ({len(ks)})" if ks else "none"
+
+
+def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path) -> Trial:
+    shapes = {name: (samples, n) for name in Trial.ARRAYS}
+    shapes.update(t=(samples,), rho=(samples,), x0=(2 * n,), s0=(n,))
+    arrays = {}
+    for name in Trial.ARRAYS:
+        key = f"trial{k}_{name}"
+        try:
+            arr = npz[key]
+        except KeyError:
+            raise ResultFormatError(f"{path} lacks the array {key!r} of trial {k}") from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
+            raise ResultFormatError(f"{path}: array {key!r} is unreadable (truncated or corrupt): {err}") from err
+        if arr.dtype != np.float64:
+            raise ResultFormatError(f"{path}: array {key!r} has dtype {arr.dtype}; float64 is expected")
+        if arr.shape != shapes[name]:
+            raise ResultFormatError(
+                f"{path}: array {key!r} has shape {arr.shape}; {shapes[name]} is expected "
+                f"({samples} samples of {n} joints, from meta)"
+            )
+        if name in _FINITE_ARRAYS and not np.all(np.isfinite(arr)):
+            bad = np.argwhere(~np.isfinite(arr))[0].tolist()
+            raise ResultFormatError(f"{path}: array {key!r} has a non-finite value at index {bad}; it must be finite")
+        arrays[name] = arr
+    if not np.all(np.diff(arrays["t"]) > 0) or arrays["t"][0] != 0.0:
+        raise ResultFormatError(f"{path}: array 'trial{k}_t' must start at 0 and increase")
+    return Trial(**arrays)
+
+
+def _read_metrics_entry(entry: object, k: int, n: int, path: Path) -> TrialMetrics:
+    if not isinstance(entry, dict):
+        raise ResultFormatError(f"{path}: trials[{k - 1}] must be an object, got a {_kind(entry)}")
+    if entry.get("trial") != k:
+        raise ResultFormatError(f"{path}: trials[{k - 1}] has trial = {entry.get('trial')!r}; {k} is expected")
+    values = {key: v for key, v in entry.items() if key != "trial"}
+    if set(values) != set(_METRIC_FIELDS):
+        missing, extra = sorted(set(_METRIC_FIELDS) - set(values)), sorted(set(values) - set(_METRIC_FIELDS))
+        raise ResultFormatError(f"{path}: trial {k}'s metrics lack {missing} / have unknown {extra}")
+    out: dict[str, Any] = {}
+    for key, (per_joint, allowed) in _METRIC_FIELDS.items():
+        raw = values[key]
+        items = raw if per_joint else [raw]
+        if not isinstance(items, list) or (per_joint and len(items) != n):
+            expect = f"a list of {n} numbers" if per_joint else "a number"
+            raise ResultFormatError(f"{path}: trial {k}'s {key} must be {expect}, got {raw!r}")
+        nums = [_metric_number(x, allowed, f"{path}: trial {k}'s {key}") for x in items]
+        out[key] = nums if per_joint else nums[0]
+    return TrialMetrics(**out)
+
+
+def _metric_number(x: object, allowed: str, where: str) -> float:
+    if isinstance(x, str) and x in ("inf", "-inf", "nan"):
+        value = float(x)
+    elif isinstance(x, (int, float)) and not isinstance(x, bool):
+        value = float(x)
+    else:
+        raise ResultFormatError(f"{where} holds {x!r}; a number is expected")
+    if math.isnan(value) and "nan" not in allowed or math.isinf(value) and "inf" not in allowed:
+        raise ResultFormatError(f"{where} holds {x!r}; it must be finite" + (f" or {allowed}" if allowed else ""))
+    return value
