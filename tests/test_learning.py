@@ -239,7 +239,8 @@ def test_divergence_names_trial_and_time_and_keeps_finished_trials():
     state = {"trial": 1}
 
     def disturbance(t, q, v):
-        return np.array([np.nan if (state["trial"] == 2 and t > 0.25) else 0.0, 0.0])
+        # A finite but huge torque: the state leaves the bound within one step (NaN is a DisturbanceError).
+        return np.array([1e12 if (state["trial"] == 2 and t > 0.25) else 0.0, 0.0])
 
     def progress(k, total, result):
         state["trial"] = k + 1

@@ -66,8 +66,11 @@ def test_loaded_robot_is_the_right_one(name, joints, mass):
 def test_panda_fingers_locked_by_default_and_on_request(panda):
     assert "panda_finger_joint1" not in panda.joint_names
     assert set(panda.locked_joints) == {"panda_finger_joint1", "panda_finger_joint2"}
-    full = p.load_robot("panda", locked_joints=[])
-    assert full.nv == 9 and full.joint_names[-2:] == ["panda_finger_joint1", "panda_finger_joint2"]
+    # finger 2 mimics finger 1: it cannot be an independent joint, so it is refused by name unless locked.
+    with pytest.raises(p.UnsupportedJointError, match="'panda_finger_joint2' mimics joint 'panda_finger_joint1'"):
+        p.load_robot("panda", locked_joints=[])
+    full = p.load_robot("panda", locked_joints=["panda_finger_joint2"])
+    assert full.nv == 8 and full.joint_names[-1] == "panda_finger_joint1"
     explicit = p.load_robot("panda", locked_joints={"panda_finger_joint1": 0.02, "panda_finger_joint2": 0.02})
     assert explicit.nv == 7
     # Locking keeps the fingers' mass on the hand.

@@ -1,18 +1,21 @@
 """External joint-torque disturbances d(t) added to the plant: M·q̈ + h = u + d.
 
 A disturbance is any callable ``d(t)`` or ``d(t, q, v)`` returning joint torques [N·m].
+One that raises, or returns NaN or ±inf, is reported as a :class:`DisturbanceError` with
+the time of the bad value (:func:`guard_disturbance` wraps a user's callable for a run).
 """
 
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Callable
 
 import numpy as np
 
-from .exceptions import ShapeError
+from .exceptions import DisturbanceError, PdtilcError, ShapeError
 
-__all__ = ["PaperDisturbance", "SinusoidDisturbance", "paper_disturbance"]
+__all__ = ["PaperDisturbance", "SinusoidDisturbance", "guard_disturbance", "paper_disturbance"]
 
 
 class PaperDisturbance:
@@ -50,25 +53,87 @@ def depends_on_state(disturbance: Callable[..., object]) -> bool:
 
 
 def sample_disturbance(disturbance: Callable[..., object], times: np.ndarray, n: int) -> np.ndarray:
-    """Evaluate a time-only disturbance on a grid and check it gives n torques."""
+    """Evaluate a time-only disturbance on a grid and check it gives n finite torques."""
     if hasattr(disturbance, "sample"):
-        out = np.asarray(disturbance.sample(times), dtype=float)
+        out = _evaluate(disturbance, lambda: disturbance.sample(times), float(times[0]) if len(times) else 0.0)
     else:
-        out = np.array([np.asarray(disturbance(t), dtype=float) for t in times])
+        out = np.array([_evaluate(disturbance, lambda t=t: disturbance(t), float(t)) for t in times])
     if out.shape != (len(times), n):
         raise ShapeError(
             f"disturbance {disturbance!r} gives shape {out.shape[1:] if out.ndim > 1 else out.shape} per "
             f"sample; the robot has {n} joints, so ({n},) is expected"
         )
+    bad = ~np.all(np.isfinite(out), axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise _non_finite(disturbance, float(times[i]), out[i])
     return out
 
 
-def check_state_disturbance(value: object, n: int, disturbance: object) -> np.ndarray:
-    """Check one value of a state-dependent disturbance."""
-    arr = np.asarray(value, dtype=float)
+def check_state_disturbance(value: object, n: int, disturbance: object, t: float = math.nan) -> np.ndarray:
+    """Check one value of a state-dependent disturbance: shape (n,), finite."""
+    arr = _as_torques(value, disturbance, t)
     if arr.shape != (n,):
         raise ShapeError(f"disturbance {disturbance!r} returned shape {arr.shape}; ({n},) is expected")
+    if not np.all(np.isfinite(arr)):
+        raise _non_finite(disturbance, t, arr)
     return arr
+
+
+def _as_torques(value: object, disturbance: object, t: float) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DisturbanceError(
+            f"disturbance {disturbance!r} returned {value!r} at t = {t:.6g} s, not numbers [N·m]", time=t
+        ) from err
+
+
+def _evaluate(disturbance: object, call: Callable[[], object], t: float) -> np.ndarray:
+    """Call the disturbance; its own exceptions become :class:`DisturbanceError` (ours pass through)."""
+    try:
+        value = call()
+    except PdtilcError:
+        raise
+    except Exception as err:
+        raise DisturbanceError(
+            f"disturbance {disturbance!r} raised {type(err).__name__} at t = {t:.6g} s: {err}", time=t
+        ) from err
+    return _as_torques(value, disturbance, t)
+
+
+def _non_finite(disturbance: object, t: float, value: np.ndarray) -> DisturbanceError:
+    return DisturbanceError(
+        f"disturbance {disturbance!r} returned non-finite torques {value.tolist()} at t = {t:.6g} s; "
+        "a disturbance must give finite joint torques [N·m]",
+        time=t,
+    )
+
+
+class _GuardedStateDisturbance:
+    """d(t, q, v) whose exceptions and non-finite values become :class:`DisturbanceError`."""
+
+    def __init__(self, disturbance: Callable[..., object]) -> None:
+        self.disturbance = disturbance
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        value = _evaluate(self.disturbance, lambda: self.disturbance(t, q, v), float(t))
+        if not np.all(np.isfinite(value)):
+            raise _non_finite(self.disturbance, float(t), value)
+        return value
+
+    def __repr__(self) -> str:
+        return repr(self.disturbance)
+
+
+def guard_disturbance(disturbance: Callable[..., object] | None) -> Callable[..., object] | None:
+    """The disturbance to simulate with: a state-dependent one wrapped so that it reports failures with t.
+
+    A time-only disturbance is checked by :func:`sample_disturbance` when sampled, so it is returned as is.
+    """
+    if disturbance is None or not depends_on_state(disturbance):
+        return disturbance
+    return _GuardedStateDisturbance(disturbance)
 
 
 class SinusoidDisturbance:

@@ -7,6 +7,7 @@ at each sample of trial k (u_0 ≡ 0). Initial states default to the paper's
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 import warnings
@@ -15,7 +16,17 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import ConvergenceConditionWarning, DivergenceError, ParameterError, ShapeError
+from . import storage
+from ._validation import as_real
+from .disturbance import guard_disturbance
+from .exceptions import (
+    ConvergenceConditionWarning,
+    DisturbanceError,
+    DivergenceError,
+    ParameterError,
+    ResumeError,
+    ShapeError,
+)
 from .laws import LearningLaw
 from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
 from .results import ILCResult
@@ -74,6 +85,7 @@ def run_ilc(
     settle_tol: float = DEFAULT_SETTLE_TOL,
     transient_s: float = DEFAULT_TRANSIENT_S,
     engine: str = "auto",
+    resume: ILCResult | None = None,
 ) -> ILCResult:
     """Run ``trials`` learning trials of ``duration`` seconds and return an :class:`ILCResult`.
 
@@ -85,16 +97,23 @@ def run_ilc(
             printer, or None/False for silence.
         engine: ``"auto"`` (the compiled kernel where it applies), ``"compiled"`` or
             ``"python"`` (the reference implementation); both give the same trials.
+        resume: a result of the same run cut short (e.g. a checkpoint): its trials are kept
+            as trials 1..K and the run continues at K + 1 with memory u_K, so the result is
+            bit-identical to an uninterrupted run.
 
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
         DivergenceError: a trial diverged; ``err.partial`` holds the finished trials.
+        DisturbanceError: the disturbance raised or gave non-finite torques (``err.partial`` too).
+        MemoryLimitError: the trials would not fit in memory (estimated before allocating).
+        ResumeError: ``resume`` comes from another run (robot, surface, law, grid or initial states).
 
     """
     n = robot.nv
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
-    grid = TimeGrid(float(duration), float(dt))
+    grid = TimeGrid(as_real(duration, "duration"), as_real(dt, "dt"))
+    storage.check_run_memory(int(trials), grid.steps, n)
     if not surface.Ts < duration:
         raise ParameterError(
             f"the predefined time Ts = {surface.Ts!r} s must be shorter than the trial duration "
@@ -123,7 +142,12 @@ def run_ilc(
         seed=seed if initial_states is None else None,
     )
     memory = None
-    for k in range(1, int(trials) + 1):
+    first = 1
+    if resume is not None:  # isolated; the law contract rebuilds the memory with law.update over the saved trials
+        memory = _resume_into(result, resume, x0s, grid, n)
+        first = len(resume) + 1
+    guarded = guard_disturbance(disturbance)
+    for k in range(first, int(trials) + 1):
         try:
             trial = simulate_trial(
                 robot,
@@ -133,7 +157,7 @@ def run_ilc(
                 x0s[k - 1],
                 memory,
                 grid,
-                disturbance=disturbance,
+                disturbance=guarded,
                 divergence_bound=divergence_bound,
                 trial_index=k,
                 engine=engine,
@@ -141,6 +165,8 @@ def run_ilc(
         except DivergenceError as err:
             err.partial = result
             raise
+        except DisturbanceError as err:
+            raise DisturbanceError(f"trial {k}: {err}", trial=k, time=err.time, partial=result) from err
         metrics = trial_metrics(trial, surface, settle_tol=settle_tol, transient_s=transient_s)
         if metrics.rho_max >= 1.0:
             where = int(np.argmax(trial.rho >= 1.0))
@@ -157,3 +183,25 @@ def run_ilc(
         if progress:
             progress(k, int(trials), result)
     return result
+
+
+_RESUME_META = ("robot", "joint_names", "surface", "law", "dt", "duration", "disturbance")
+
+
+def _resume_into(result: ILCResult, resume: ILCResult, x0s: np.ndarray, grid: TimeGrid, n: int) -> np.ndarray | None:
+    """Copy the trials of ``resume`` into ``result`` after checking they belong to this run; return u_K."""
+    if not isinstance(resume, ILCResult):
+        raise ResumeError(f"resume must be an ILCResult (e.g. ILCResult.load(checkpoint)), got {type(resume).__name__}")
+    if len(resume) > len(x0s):
+        raise ResumeError(f"resume holds {len(resume)} trials; this run has only {len(x0s)}")
+    for key in _RESUME_META:
+        ours = json.loads(json.dumps(result.meta.get(key)))
+        if resume.meta.get(key) != ours:
+            raise ResumeError(
+                f"cannot resume: the saved run has {key} = {resume.meta.get(key)!r}, this run has {ours!r}"
+            )
+    for k, trial in enumerate(resume.trials, start=1):
+        if trial.u.shape != (grid.steps + 1, n) or not np.array_equal(trial.x0, x0s[k - 1]):
+            raise ResumeError(f"cannot resume: trial {k} of the saved run started from another initial state")
+        result.append(trial, resume.metrics[k - 1])
+    return resume.trials[-1].u if len(resume) else None

@@ -19,7 +19,9 @@ from lxml import etree
 
 from ._validation import as_vector
 from .exceptions import (
+    MissingInertiaError,
     NoActuatedJointError,
+    ParameterError,
     RobotFileNotFoundError,
     RobotLoadError,
     ShapeError,
@@ -239,6 +241,10 @@ def load_robot(
         UnsupportedJointError: a floating base or a multi-DoF joint.
         UnknownJointError: a locked joint the model does not have (the message lists them).
         NoActuatedJointError: nothing left to control.
+        UnsupportedJointError: a ``<mimic>`` joint that is not locked (it is not an independent joint).
+        MissingInertiaError: an actuated joint that moves no mass (links without ``<inertial>``),
+            or a non-finite mass, inertia or joint placement.
+        ParameterError: a non-finite gravity.
 
     """
     name, xml, path, package_dirs, default_locks = _resolve_source(source)
@@ -251,6 +257,7 @@ def load_robot(
     if locked_joints is None:
         locked_joints = default_locks
     locks = _lock_positions(model, locked_joints)
+    _refuse_free_mimics(xml, locks, name)
     if locks:
         q_ref = np.array(pin.neutral(model), dtype=float)
         ids = []
@@ -269,7 +276,11 @@ def load_robot(
             + "; a URDF needs at least one revolute, continuous or prismatic joint"
         )
     if gravity is not None:
-        model.gravity.linear = as_vector(gravity, 3, "gravity")
+        g = as_vector(gravity, 3, "gravity")
+        if not np.all(np.isfinite(g)):
+            raise ParameterError(f"gravity must be 3 finite numbers [m/s²], got {g.tolist()}")
+        model.gravity.linear = g
+    _check_inertia(model, name, xml)
     return Robot(
         model=model,
         data=model.createData(),
@@ -390,3 +401,50 @@ def _lock_positions(model: pin.Model, locked: Mapping[str, float] | Iterable[str
         if joint not in names:
             raise UnknownJointError(f"cannot lock unknown joint {joint!r}; the joints are {names}")
     return items
+
+
+def _refuse_free_mimics(xml: str, locks: Mapping[str, float], name: str) -> None:
+    """A ``<mimic>`` joint follows another one (q = multiplier·q_leader + offset): refuse it unless it is locked."""
+    root = etree.fromstring(xml.encode("utf-8"))
+    for joint in root.iter("joint"):
+        mimic = joint.find("mimic")
+        joint_name = joint.get("name", "?")
+        if mimic is None or joint_name in locks or joint.get("type") == "fixed":
+            continue
+        raise UnsupportedJointError(
+            f"robot {name!r}: joint {joint_name!r} mimics joint {mimic.get('joint')!r} "
+            f"(multiplier {mimic.get('multiplier', '1')}, offset {mimic.get('offset', '0')}); pdtilc_pin controls "
+            f"independent joints only: lock it (locked_joints=[{joint_name!r}]) or remove its <mimic>"
+        )
+
+
+def _check_inertia(model: pin.Model, name: str, xml: str) -> None:
+    """Every actuated joint must move some mass: M(q) > 0 needs M_jj > 0 (finite inertias and placements first)."""
+    for jid in range(1, model.njoints):
+        placement = model.jointPlacements[jid]
+        inertia = model.inertias[jid]
+        values = np.concatenate(
+            [placement.translation, placement.rotation.ravel(), [inertia.mass], inertia.lever, inertia.inertia.ravel()]
+        )
+        if not np.all(np.isfinite(values)):
+            raise MissingInertiaError(
+                f"robot {name!r}: joint {model.names[jid]!r} or the link it moves has a non-finite origin, mass "
+                "or inertia in the URDF"
+            )
+    q = np.array(pin.neutral(model), dtype=float)
+    m = np.array(pin.crba(model, pin.Data(model), q), dtype=float)
+    diag = np.diag(m)
+    scale = max(1.0, float(np.abs(diag).max(initial=0.0)))
+    for j in np.flatnonzero(~(diag > 1e-12 * scale)):
+        joint = str(model.names[int(j) + 1])
+        bare = _links_without_inertial(xml)
+        raise MissingInertiaError(
+            f"robot {name!r}: joint {joint!r} moves no mass or inertia about its axis, so M(q) is singular; "
+            f"links without <inertial>: {bare or 'none (their masses or inertias are zero)'}; give the links it "
+            f"moves an <inertial> with mass > 0, or lock the joint (locked_joints=[{joint!r}])"
+        )
+
+
+def _links_without_inertial(xml: str) -> list[str]:
+    root = etree.fromstring(xml.encode("utf-8"))
+    return [str(link.get("name", "?")) for link in root.iter("link") if link.find("inertial") is None]

@@ -13,13 +13,14 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import as_float_array
 from ..exceptions import ParameterError, ShapeError
 
 __all__ = ["LearningLaw", "PDTypeILC", "spectral_radius"]
 
 
 def _gain_matrix(value: Any, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = as_float_array(value, f"gain {name}")
     if arr.ndim == 1:
         arr = np.diag(arr)
     if arr.ndim != 2 or arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
