@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 import math
 from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 
@@ -57,7 +58,7 @@ def sample_disturbance(disturbance: Callable[..., object], times: np.ndarray, n:
     if hasattr(disturbance, "sample"):
         out = _evaluate(disturbance, lambda: disturbance.sample(times), float(times[0]) if len(times) else 0.0)
     else:
-        out = np.array([_evaluate(disturbance, lambda t=t: disturbance(t), float(t)) for t in times])
+        out = np.array([_evaluate(disturbance, partial(disturbance, t), float(t)) for t in times])
     if out.shape != (len(times), n):
         raise ShapeError(
             f"disturbance {disturbance!r} gives shape {out.shape[1:] if out.ndim > 1 else out.shape} per "

@@ -101,12 +101,12 @@ class DisturbanceError(PdtilcError, RuntimeError):
     """A disturbance d(t) that raised or returned non-finite torques.
 
     Attributes:
-        trial: 1-based trial (``None`` when sampled outside a run); time: t [s] of the bad value;
+        trial: 1-based trial (0 when sampled outside a run); time: t [s] of the bad value;
         partial: the learning result of the trials finished before (or ``None``).
 
     """
 
-    def __init__(self, message: str, *, trial: int | None = None, time: float, partial: Any = None) -> None:
+    def __init__(self, message: str, *, trial: int = 0, time: float, partial: Any = None) -> None:
         super().__init__(message)
         self.trial = trial
         self.time = time

@@ -21,8 +21,9 @@ import zipfile
 import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -184,7 +185,7 @@ class ILCResult:
             with storage.staged_folder(folder) as staging:
                 # Uncompressed: float64 trajectories barely compress (29 MB → 23 MB) and zlib costs seconds.
                 arrays = self._arrays(range(1, len(self) + 1))
-                storage.atomic_write(staging / NPZ_NAME, lambda fh: np.savez(fh, **arrays))
+                storage.atomic_write(staging / NPZ_NAME, partial(_savez, arrays=arrays))
                 storage.fault_point("save-npz")
                 doc = json.dumps(self._metrics_doc(LAYOUT_SINGLE), indent=2) + "\n"
                 storage.atomic_write(staging / METRICS_NAME, doc)
@@ -205,7 +206,7 @@ class ILCResult:
             folder.mkdir(parents=True, exist_ok=True)
             for k in range(max(1, int(first)), len(self) + 1):
                 arrays = self._arrays([k])
-                storage.atomic_write(folder / f"trial{k}.npz", lambda fh, a=arrays: np.savez(fh, **a))
+                storage.atomic_write(folder / f"trial{k}.npz", partial(_savez, arrays=arrays))
             storage.fault_point("checkpoint-json")
             doc = json.dumps(self._metrics_doc(LAYOUT_PER_TRIAL), indent=2) + "\n"
             storage.atomic_write(folder / METRICS_NAME, doc)
@@ -280,6 +281,10 @@ _METRIC_FIELDS: dict[str, tuple[bool, str]] = {
     "settle_tol": (False, ""),
     "transient_s": (False, ""),
 }
+
+
+def _savez(fh: IO[bytes], arrays: dict[str, np.ndarray]) -> None:
+    np.savez(fh, **arrays)  # type: ignore[arg-type]
 
 
 def _read_metrics(path: Path) -> dict[str, Any]:
@@ -360,7 +365,7 @@ def _ranges(ks: set[int]) -> str:
 
 
 def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path) -> Trial:
-    shapes = {name: (samples, n) for name in Trial.ARRAYS}
+    shapes: dict[str, tuple[int, ...]] = {name: (samples, n) for name in Trial.ARRAYS}
     shapes.update(t=(samples,), rho=(samples,), x0=(2 * n,), s0=(n,))
     arrays = {}
     for name in Trial.ARRAYS:

@@ -166,7 +166,7 @@ def recover_folder(final: Path) -> bool:
 
 def remove_stale_temps(folder: Path) -> list[Path]:
     """Remove the ``.*.tmp-PID`` / ``.*.old-PID`` / ``.*.staging-PID`` leftovers of dead processes in ``folder``."""
-    removed = []
+    removed: list[Path] = []
     if not folder.is_dir():
         return removed
     for entry in folder.iterdir():

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import DivergenceError, PdtilcError
+from ..exceptions import ConfigError, DisturbanceError, DivergenceError, PdtilcError
 from ..learning import ProgressPrinter
 from ..results import ILCResult
 from .paper import (
@@ -35,10 +35,10 @@ def _keep_partial(folder: Path) -> Iterator[None]:
     """On divergence, save the trials that finished before it into ``folder`` and say so."""
     try:
         yield
-    except DivergenceError as err:
+    except (DivergenceError, DisturbanceError) as err:
         if err.partial is not None and len(err.partial) > 0:
             err.partial.save(folder)
-            raise DivergenceError(
+            raise type(err)(
                 f"{err} — the {len(err.partial)} trial(s) finished before it are saved in {folder}",
                 trial=err.trial,
                 time=err.time,
@@ -101,8 +101,37 @@ def _paper(args: argparse.Namespace) -> int:
     )
     for c in claims:
         print(f"[{c.verdict:>11}] {c.claim}: {c.measured}")
-    print(f"\nwrote {report} and {len(figures)} figures into {out} in {time.perf_counter() - start:.1f} s")
+    shown = Path(getattr(args, "published_as", out))  # the folder the outputs are moved into
+    print(
+        f"\nwrote {shown / report.name} and {len(figures)} figures into {shown} in {time.perf_counter() - start:.1f} s"
+    )
     return 0
+
+
+def _paper_in_folder(args: argparse.Namespace) -> int:
+    """``pdtilc paper`` in a checked, locked output folder, its outputs published whole (see rundir)."""
+    import copy
+
+    from .rundir import RunFolder
+
+    for flag, value, valid in (("--trials", args.trials, args.trials >= 1), ("--seed", args.seed, args.seed >= 0)):
+        if not valid:
+            raise ConfigError(
+                f"{flag} must be {'>= 1' if flag == '--trials' else 'a non-negative integer'}, got {value!r}"
+            )
+    out = Path(args.out)
+    with RunFolder(out, "pdtilc paper " + " ".join(sys.argv[2:])) as folder:
+        staged = copy.copy(args)
+        staged.published_as = str(out)
+        codes: list[int] = []
+
+        def write(staging: Path) -> None:
+            staged.out = str(staging)
+            with folder.keep_partial_from(staging):
+                codes.append(_paper(staged))
+
+        folder.publish(write, results=["case1", "case2"])
+    return codes[0]
 
 
 def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup) -> str:
@@ -168,6 +197,7 @@ def _ambiguities(args: argparse.Namespace) -> str:
 def _run(args: argparse.Namespace) -> int:
     from .config import load_config, shipped_configs
     from .experiment import run_experiment, summary, write_outputs
+    from .rundir import RunFolder, config_fingerprint
 
     source = Path(args.config)
     shipped = shipped_configs()
@@ -185,9 +215,27 @@ def _run(args: argparse.Namespace) -> int:
     )
     start = time.perf_counter()
     out = config.output_dir()
-    with _keep_partial(out / "run_partial"):
-        exp, result = run_experiment(config, progress=True)
-    write_outputs(exp, result, out, html=config.html)
+    with RunFolder(out, f"pdtilc run {' '.join(sys.argv[2:]) or args.config}") as folder:
+        fingerprint = config_fingerprint(config)
+        if args.resume:
+            resume = folder.load_checkpoint(fingerprint)
+            print(
+                f"resuming from {folder.checkpoint_dir}: {len(resume)} of {config.trials} trials done", file=sys.stderr
+            )
+        else:
+            resume = None
+            dropped = folder.discard_checkpoint()
+            if dropped:
+                print(
+                    f"note: discarded the checkpoint of an interrupted run ({dropped} trials); --resume continues one",
+                    file=sys.stderr,
+                )
+        extra = {"seed": config.seed, "config": config.source_file}
+        progress = folder.checkpointer(fingerprint, extra, ProgressPrinter(f"{Path(config.robot).stem} "))
+        with folder.keep_partial("run_partial"):
+            exp, result = run_experiment(config, progress=progress, resume=resume)
+        result.meta["config_hash"] = fingerprint[0]
+        folder.publish(lambda staging: write_outputs(exp, result, staging, html=config.html), results=["run"])
     print(summary(exp, result))
     print(
         f"\nwrote {out / 'REPORT.md'}, figures and the saved run ({out / 'run'}) in {time.perf_counter() - start:.1f} s"
@@ -248,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--no-sensitivity", action="store_true", help="skip the λ and T = 30 s sensitivity runs")
     p.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
-    p.set_defaults(func=_paper)
+    p.set_defaults(func=_paper_in_folder)
 
     c = sub.add_parser("run", help="run an experiment described by a TOML config (only [robot] source is required)")
     c.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
@@ -258,6 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--engine", choices=["auto", "compiled", "python"], help="override run.engine")
     c.add_argument("--out", help="override output.dir")
     c.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
+    c.add_argument("--resume", action="store_true", help="continue the interrupted run saved in OUT/checkpoint")
     c.set_defaults(func=_run)
 
     v = sub.add_parser("view", help="play saved trials in Meshcat (browser), or write them as one HTML page")

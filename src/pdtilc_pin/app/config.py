@@ -23,7 +23,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import ConfigError
+from ..exceptions import ConfigError, MemoryLimitError
+from ..storage import check_run_memory
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -201,7 +202,9 @@ class ExperimentConfig:
         """A copy with command-line overrides (None values are ignored), re-validated."""
         from dataclasses import replace
 
-        updated = replace(self, **{k: v for k, v in changes.items() if v is not None})
+        given = {k: v for k, v in changes.items() if v is not None}
+        _check_overrides(given)
+        updated = replace(self, **given)
         _check_consistency(updated)
         return updated
 
@@ -317,6 +320,40 @@ def _check_consistency(c: ExperimentConfig) -> None:
     steps = c.duration / c.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ConfigError(f"run.duration = {c.duration!r} s must be a whole number of run.dt = {c.dt!r} s steps")
+    _check_memory(c, int(round(steps)))
+
+
+def _check_memory(c: ExperimentConfig, steps: int) -> None:
+    """Refuse a run whose trials cannot fit in memory, before the robot is even loaded (n ≥ 1 joint)."""
+    n = len(c.initial_states[0]) // 2 if c.initial_states else 1
+    try:
+        check_run_memory(c.trials, steps, max(n, 1), what="run.trials × run.duration / run.dt")
+    except MemoryLimitError as err:
+        raise ConfigError(str(err)) from err
+
+
+# Command-line overrides and the config keys whose rules they follow.
+_OVERRIDE_KEYS = {"trials": "run.trials", "duration": "run.duration", "dt": "run.dt", "seed": "run.seed"}
+
+
+def _check_overrides(given: Mapping[str, Any]) -> None:
+    """Command-line values (``--trials``, ``--duration``, ``--seed``) obey the rules of their config keys."""
+    for key, path in _OVERRIDE_KEYS.items():
+        if key not in given:
+            continue
+        value = given[key]
+        run = _Section("run", {key: value}, SECTIONS["run"])
+        try:
+            if key == "trials":
+                run.integer("trials", None)
+            elif key == "duration":
+                run.number("duration", None, lo=0.0, lo_open=True)
+            elif key == "dt":
+                run.number("dt", None, lo=0.0, hi=0.1, lo_open=True)
+            elif isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ConfigError(f"{path} must be a non-negative integer, got {value!r}")
+        except ConfigError as err:
+            raise ConfigError(f"--{key} {value!r}: {err}") from err
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

@@ -135,9 +135,15 @@ def _visited_configurations(reference: SinusoidReference, x0: np.ndarray, durati
 
 
 def run_experiment(
-    config: ExperimentConfig, *, progress: Callable[..., None] | bool | None = True
+    config: ExperimentConfig,
+    *,
+    progress: Callable[..., None] | bool | None = True,
+    resume: ILCResult | None = None,
 ) -> tuple[Experiment, ILCResult]:
-    """Build and run; returns the experiment (with its derived defaults) and the result."""
+    """Build and run; returns the experiment (with its derived defaults) and the result.
+
+    ``resume``: the trials of an interrupted run of the same config, continued bit-identically.
+    """
     exp = build_experiment(config)
     if progress is True:
         progress = ProgressPrinter(f"{exp.robot.name} ")
@@ -153,6 +159,7 @@ def run_experiment(
         disturbance=exp.disturbance,
         progress=progress,
         engine=config.engine,
+        resume=resume,
     )
     result.meta["seed"] = config.seed
     result.meta["config"] = config.source_file

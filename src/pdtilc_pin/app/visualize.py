@@ -485,8 +485,15 @@ def load_results(folder: str | Path) -> dict[str, ILCResult]:
     folder = Path(folder)
     if (folder / "metrics.json").is_file():
         return {folder.name: ILCResult.load(folder)}
+    from .rundir import manifest_results
+
+    current = manifest_results(folder)  # a pdtilc output folder: only the results of its last completed run
     found = (
-        {sub.name: ILCResult.load(sub) for sub in sorted(folder.iterdir()) if (sub / "metrics.json").is_file()}
+        {
+            sub.name: ILCResult.load(sub)
+            for sub in sorted(folder.iterdir())
+            if (sub / "metrics.json").is_file() and (current is None or sub.name in current)
+        }
         if folder.is_dir()
         else {}
     )
