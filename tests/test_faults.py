@@ -28,7 +28,7 @@ from pdtilc_pin.results import ILCResult
 SRC = Path(p.__file__).resolve().parents[1]
 FAST = '[robot]\nsource = "two_link"\n[run]\ntrials = 2\nduration = 0.4\n'
 # The Python engine makes a trial last long enough (≈ 0.5 s) to be killed in the middle of it.
-SLOW = '[robot]\nsource = "two_link"\n[run]\ntrials = 3\nduration = 1.0\nengine = "python"\n'
+SLOW = '[robot]\nsource = "two_link"\n[run]\ntrials = 3\nduration = 0.6\nengine = "python"\n'
 
 
 def _config(tmp_path: Path, text: str, name: str = "exp.toml") -> Path:

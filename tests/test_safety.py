@@ -312,7 +312,18 @@ def test_a_link_without_inertia_is_refused_by_name():
     xml = TWO_LINK_XML[:start] + TWO_LINK_XML[end:]
     with pytest.raises(
         p.MissingInertiaError,
-        match=r"joint 'joint2' moves no mass .*without <inertial>: \['base_link', 'link2', 'tool'\]",
+        match=r"joint 'joint2' moves no mass .*without <inertial> or with zero mass: \['base_link', 'link2', 'tool'\]",
+    ):
+        p.load_robot(xml)
+
+
+def test_links_whose_inertias_leave_m_singular_are_refused():
+    # link1 without <inertial>, link2 a massless rotor: both joints see the same inertia, M is rank 1.
+    start = TWO_LINK_XML.index("<inertial>", TWO_LINK_XML.index('<link name="link1">'))
+    end = TWO_LINK_XML.index("</inertial>", start) + len("</inertial>")
+    xml = (TWO_LINK_XML[:start] + TWO_LINK_XML[end:]).replace('<mass value="5.0"/>', '<mass value="0.0"/>')
+    with pytest.raises(
+        p.MissingInertiaError, match=r"M\(q\) is singular at the neutral configuration .*'link1', 'link2'"
     ):
         p.load_robot(xml)
 

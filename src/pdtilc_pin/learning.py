@@ -8,6 +8,7 @@ at each sample of trial k (u_0 ≡ 0). Initial states default to the paper's
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 import warnings
@@ -167,6 +168,10 @@ def run_ilc(
             raise
         except DisturbanceError as err:
             raise DisturbanceError(f"trial {k}: {err}", trial=k, time=err.time, partial=result) from err
+        except np.linalg.LinAlgError as err:  # M(q) singular somewhere along the trial (an engine's ρ or solve)
+            raise DivergenceError(
+                f"trial {k}: M(q) is singular along the trial ({err})", trial=k, time=math.nan, partial=result
+            ) from err
         metrics = trial_metrics(trial, surface, settle_tol=settle_tol, transient_s=transient_s)
         if metrics.rho_max >= 1.0:
             where = int(np.argmax(trial.rho >= 1.0))

@@ -433,18 +433,35 @@ def _check_inertia(model: pin.Model, name: str, xml: str) -> None:
             )
     q = np.array(pin.neutral(model), dtype=float)
     m = np.array(pin.crba(model, pin.Data(model), q), dtype=float)
+    m = np.triu(m) + np.triu(m, 1).T
     diag = np.diag(m)
     scale = max(1.0, float(np.abs(diag).max(initial=0.0)))
+    bare = _links_without_inertial(xml)
+    hint = f"links without <inertial> or with zero mass: {bare or 'none (their inertias are zero)'}"
     for j in np.flatnonzero(~(diag > 1e-12 * scale)):
         joint = str(model.names[int(j) + 1])
-        bare = _links_without_inertial(xml)
         raise MissingInertiaError(
             f"robot {name!r}: joint {joint!r} moves no mass or inertia about its axis, so M(q) is singular; "
-            f"links without <inertial>: {bare or 'none (their masses or inertias are zero)'}; give the links it "
-            f"moves an <inertial> with mass > 0, or lock the joint (locked_joints=[{joint!r}])"
+            f"{hint}; give the links it moves an <inertial> with mass > 0, or lock the joint "
+            f"(locked_joints=[{joint!r}])"
+        )
+    eig = np.linalg.eigvalsh(m)
+    if not eig.min() > 1e-12 * max(1.0, float(eig.max())):
+        raise MissingInertiaError(
+            f"robot {name!r}: M(q) is singular at the neutral configuration (eigenvalues {eig.tolist()}): the "
+            f"links' masses and inertias do not give every joint its own inertia; {hint}"
         )
 
 
 def _links_without_inertial(xml: str) -> list[str]:
     root = etree.fromstring(xml.encode("utf-8"))
-    return [str(link.get("name", "?")) for link in root.iter("link") if link.find("inertial") is None]
+    names = []
+    for link in root.iter("link"):
+        mass = link.find("inertial/mass")
+        try:
+            massless = mass is None or not float(mass.get("value", "0")) > 0.0
+        except ValueError:
+            massless = True
+        if massless:
+            names.append(str(link.get("name", "?")))
+    return names
