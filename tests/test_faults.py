@@ -198,3 +198,10 @@ def test_command_line_overrides_are_checked_like_config_keys(tmp_path, capsys, f
 def test_paper_flags_are_checked_too(tmp_path, capsys, flag, value):
     assert main(["paper", flag, value, "--out", str(tmp_path / "out")]) == 2
     assert f"{flag} must be" in capsys.readouterr().err
+
+
+def test_readme_says_what_an_interrupted_run_leaves_and_how_to_resume():
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    assert "## What a run leaves on disk when interrupted, and how to resume" in text
+    for phrase in ("OUT/checkpoint/", "pdtilc run CONFIG --resume", "bit-identical", "OUT/run_partial/"):
+        assert phrase in text, phrase
