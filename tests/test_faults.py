@@ -87,6 +87,7 @@ def test_sigkill_during_a_trial_keeps_every_finished_trial_and_resume_is_bit_ide
     proc.communicate()
     kept = ILCResult.load(out / "checkpoint")
     assert 1 <= len(kept) < 3 and not (out / "run").exists()
+    assert len(load_results(out / "checkpoint")["checkpoint"]) == len(kept)  # `pdtilc view OUT/checkpoint`
     # The checkpoint is refused for another config, naming what differs ...
     assert main(["run", str(config), "--out", str(out), "--resume", "--seed", "5"]) == 2
     assert "another configuration (seed: 0 → 5)" in capsys.readouterr().err
@@ -192,6 +193,13 @@ def test_command_line_overrides_are_checked_like_config_keys(tmp_path, capsys, f
     assert main(["run", str(config), "--out", str(tmp_path / "out"), flag, value]) == 2
     assert f"pdtilc: error: {message}" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_paper_into_a_folder_in_use_refuses_too(tmp_path, capsys):
+    with storage.FolderLock(tmp_path, "pdtilc run held.toml"):
+        assert main(["paper", "--trials", "1", "--duration", "2", "--no-sensitivity", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"pid {os.getpid()}" in err and "'pdtilc run held.toml'" in err and "== Case 1" not in err
 
 
 @pytest.mark.parametrize(("flag", "value"), [("--trials", "0"), ("--seed", "-1")])
