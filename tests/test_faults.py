@@ -213,3 +213,21 @@ def test_readme_says_what_an_interrupted_run_leaves_and_how_to_resume():
     assert "## What a run leaves on disk when interrupted, and how to resume" in text
     for phrase in ("OUT/checkpoint/", "pdtilc run CONFIG --resume", "bit-identical", "OUT/run_partial/"):
         assert phrase in text, phrase
+
+
+def test_paper_keeps_the_trials_before_a_divergence_in_the_output_folder(tmp_path, capsys, monkeypatch):
+    import pdtilc_pin.app.cli as cli
+
+    config = _config(tmp_path, FAST)
+    finished = _uninterrupted(config, trials=1)
+
+    def diverging_case(case, **kwargs):
+        raise p.DivergenceError("trial 2 diverged at t = 0.3 s", trial=2, time=0.3, partial=finished)
+
+    monkeypatch.setattr(cli, "run_paper_case", diverging_case)
+    out = tmp_path / "out"
+    assert main(["paper", "--case", "1", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"the 1 trial(s) finished before it are saved in {out / 'case1_partial'}" in err
+    _assert_same(ILCResult.load(out / "case1_partial"), finished)
+    assert sorted(x.name for x in out.iterdir()) == ["case1_partial"]  # no staging folder, no lock left

@@ -37,14 +37,19 @@ except ImportError:  # pragma: no cover - Windows
 
 __all__ = [
     "FAULT_ENV",
-    "FolderLock",
+    "LOCK_NAME",
     "MEMORY_LIMIT_ENV",
+    "FolderLock",
     "atomic_write",
     "check_run_memory",
     "fault_point",
     "memory_limit",
+    "recover_folder",
+    "remove_path",
+    "remove_stale_temps",
     "replace_folder",
     "run_memory_bytes",
+    "staged_folder",
     "temp_sibling",
 ]
 
