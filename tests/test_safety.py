@@ -373,3 +373,13 @@ def test_resume_refuses_another_run(result):
             seed=1,
             resume=result,
         )
+
+
+def test_resume_accepts_a_plain_function_disturbance_saved_by_another_process(tmp_path):
+    def d(t):
+        return np.array([0.5 * np.sin(t), 0.0])
+
+    full = _run(trials=2, disturbance=d)
+    saved = _run(trials=1, disturbance=d)
+    saved.meta["disturbance"] = "<function d at 0x7f0000000000>"  # as another process described it
+    assert _same(_run(trials=2, disturbance=d, resume=saved), full)

@@ -200,8 +200,8 @@ def _resume_into(result: ILCResult, resume: ILCResult, x0s: np.ndarray, grid: Ti
     if len(resume) > len(x0s):
         raise ResumeError(f"resume holds {len(resume)} trials; this run has only {len(x0s)}")
     for key in _RESUME_META:
-        ours = json.loads(json.dumps(result.meta.get(key)))
-        if resume.meta.get(key) != ours:
+        ours = json.loads(json.dumps(result.meta.get(key), default=str))
+        if _comparable(resume.meta.get(key)) != _comparable(ours):
             raise ResumeError(
                 f"cannot resume: the saved run has {key} = {resume.meta.get(key)!r}, this run has {ours!r}"
             )
@@ -210,3 +210,8 @@ def _resume_into(result: ILCResult, resume: ILCResult, x0s: np.ndarray, grid: Ti
             raise ResumeError(f"cannot resume: trial {k} of the saved run started from another initial state")
         result.append(trial, resume.metrics[k - 1])
     return resume.trials[-1].u if len(resume) else None
+
+
+def _comparable(described: object) -> object:
+    """A described object, or None for a repr with a memory address (a plain function differs in every process)."""
+    return None if isinstance(described, str) and " at 0x" in described else described
