@@ -331,6 +331,9 @@ def main(argv: list[str] | None = None) -> int:
     except PdtilcError as err:
         print(f"pdtilc: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("pdtilc: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -134,6 +134,12 @@ class RunFolder:
         self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
     ) -> None:
         self.lock.release()
+        if exc_type is KeyboardInterrupt and self._written:
+            print(
+                f"\ninterrupted: {len(self._written)} finished trial(s) are saved in {self.checkpoint_dir}; "
+                "the same command with --resume continues the run",
+                file=sys.stderr,
+            )
 
     # -- checkpoint ------------------------------------------------------------------
     def load_checkpoint(self, fingerprint: tuple[str, dict[str, Any]]) -> ILCResult:
