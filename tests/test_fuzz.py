@@ -15,20 +15,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from lxml import etree
 
 import pdtilc_pin as p
-from pdtilc_pin.app.config import SECTIONS, parse_config
+from pdtilc_pin.app.config import SECTIONS, load_config, parse_config
 from pdtilc_pin.app.experiment import build_experiment, run_experiment
 from pdtilc_pin.resources import shipped_urdf
+from pdtilc_pin.results import ILCResult
 
 # PDTILC_FUZZ_EXAMPLES=500 for a longer hunt than the default run.
 FUZZ = settings(
     max_examples=int(os.environ.get("PDTILC_FUZZ_EXAMPLES", "40")),
     deadline=None,
-    suppress_health_check=[HealthCheck.too_slow],
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )
 BASE_DOC: dict[str, Any] = {"robot": {"source": "two_link"}, "run": {"trials": 1, "duration": 0.2}}
 MAX_STEPS = 600  # trials × duration / dt beyond which a fuzzed config is only built, not run
@@ -181,3 +183,58 @@ def test_mutated_urdfs_give_a_result_or_a_pdtilc_error(changes):
     trial = result.trials[0]
     assert all(np.all(np.isfinite(getattr(trial, name))) for name in ("q", "v", "u"))
     assert math.isfinite(result.metrics[0].mae_after_ts[0])
+
+
+# -- config files and saved results, byte by byte -----------------------------------------------------------------
+
+
+@FUZZ
+@given(st.one_of(st.binary(max_size=200), st.text(max_size=200).map(lambda s: s.encode("utf-8"))))
+def test_any_config_file_gives_a_config_or_a_config_error(data):
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "exp.toml"
+        path.write_bytes(data)
+        try:
+            load_config(path)
+        except p.ConfigError:
+            pass
+
+
+@pytest.fixture(scope="module")
+def saved_bytes() -> dict[str, bytes]:
+    result = p.run_ilc(
+        p.load_robot("two_link"),
+        p.SinusoidReference.paper(),
+        p.PredefinedTimeSurface.paper(Ts=0.02),
+        p.PDTypeILC.paper(),
+        trials=2,
+        duration=0.05,
+        seed=0,
+    )
+    with tempfile.TemporaryDirectory() as folder:
+        saved = result.save(Path(folder) / "run")
+        return {name: (saved / name).read_bytes() for name in ("trials.npz", "metrics.json")}
+
+
+@FUZZ
+@given(
+    name=st.sampled_from(["trials.npz", "metrics.json"]),
+    cut=st.one_of(st.none(), st.integers(0, 40_000)),
+    flips=st.lists(st.tuples(st.integers(0, 40_000), st.integers(0, 255)), max_size=4),
+)
+def test_a_damaged_saved_result_loads_whole_or_is_a_result_format_error(saved_bytes, name, cut, flips):
+    data = bytearray(saved_bytes[name])
+    for at, byte in flips:
+        data[at % len(data)] = byte
+    if cut is not None:
+        data = data[: cut % (len(data) + 1)]
+    with tempfile.TemporaryDirectory() as folder:
+        run = Path(folder) / "run"
+        run.mkdir()
+        for other, content in saved_bytes.items():
+            (run / other).write_bytes(bytes(data) if other == name else content)
+        try:
+            loaded = ILCResult.load(run)
+        except p.ResultFormatError:
+            return
+    assert len(loaded) == 2 and all(np.all(np.isfinite(t.q)) for t in loaded.trials)

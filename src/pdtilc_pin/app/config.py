@@ -365,6 +365,10 @@ def load_config(path: str | Path) -> ExperimentConfig:
         doc = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path} is not valid TOML: {err}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"{path} is not a UTF-8 text file (TOML is UTF-8): {err}") from err
+    except OSError as err:
+        raise ConfigError(f"cannot read config file {str(path)!r}: {err}") from err
     return parse_config(doc, source_file=str(path))
 
 
