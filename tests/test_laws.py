@@ -250,7 +250,7 @@ def test_resume_continues_bit_identically(name):
         np.testing.assert_array_equal(a.u, b.u)
         np.testing.assert_array_equal(a.q, b.q)
     other = p.run_ilc(robot, ref, p.PredefinedTimeSurface.paper(Ts=0.4), law, trials=1, duration=1.0, seed=1)
-    with pytest.raises(p.ParameterError, match="cannot resume: the saved run's surface"):
+    with pytest.raises(p.ResumeError, match="cannot resume: the saved run has surface"):
         p.run_ilc(*args, trials=3, resume=other, **kw)
 
 

@@ -8,6 +8,8 @@ of trial k; u_0 ≡ 0). Initial states default to the paper's
 
 from __future__ import annotations
 
+import json
+import math
 import sys
 import time
 import warnings
@@ -16,7 +18,17 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import ConvergenceConditionWarning, DivergenceError, ParameterError, ShapeError
+from . import storage
+from ._validation import as_real
+from .disturbance import guard_disturbance
+from .exceptions import (
+    ConvergenceConditionWarning,
+    DisturbanceError,
+    DivergenceError,
+    ParameterError,
+    ResumeError,
+    ShapeError,
+)
 from .laws import LearningLaw
 from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
 from .results import ILCResult
@@ -95,12 +107,16 @@ def run_ilc(
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
         DivergenceError: a trial diverged; ``err.partial`` holds the finished trials.
+        DisturbanceError: the disturbance raised or gave non-finite torques (``err.partial`` too).
+        MemoryLimitError: the trials would not fit in memory (estimated before allocating).
+        ResumeError: ``resume`` comes from another run (robot, surface, law, grid or initial states).
 
     """
     n = robot.nv
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
-    grid = TimeGrid(float(duration), float(dt))
+    grid = TimeGrid(as_real(duration, "duration"), as_real(dt, "dt"))
+    storage.check_run_memory(int(trials), grid.steps, n)
     if not surface.Ts < duration:
         raise ParameterError(
             f"the predefined time Ts = {surface.Ts!r} s must be shorter than the trial duration "
@@ -131,9 +147,11 @@ def run_ilc(
     memory = np.zeros((grid.steps + 1, n))
     first = 1
     if resume is not None:
-        first = _resume_into(result, resume, x0s, trials)
-        for trial in result.trials:
+        _resume_into(result, resume, x0s, grid, n)
+        first = len(resume) + 1
+        for trial in result.trials:  # the memory as the law's update built it, trial by trial
             memory = law.next_memory(memory, trial)
+    guarded = guard_disturbance(disturbance)
     for k in range(first, int(trials) + 1):
         try:
             trial = simulate_trial(
@@ -144,7 +162,7 @@ def run_ilc(
                 x0s[k - 1],
                 memory,
                 grid,
-                disturbance=disturbance,
+                disturbance=guarded,
                 divergence_bound=divergence_bound,
                 trial_index=k,
                 engine=engine,
@@ -152,6 +170,12 @@ def run_ilc(
         except DivergenceError as err:
             err.partial = result
             raise
+        except DisturbanceError as err:
+            raise DisturbanceError(f"trial {k}: {err}", trial=k, time=err.time, partial=result) from err
+        except np.linalg.LinAlgError as err:  # M(q) singular somewhere along the trial (an engine's ρ or solve)
+            raise DivergenceError(
+                f"trial {k}: M(q) is singular along the trial ({err})", trial=k, time=math.nan, partial=result
+            ) from err
         metrics = trial_metrics(trial, surface, settle_tol=settle_tol, transient_s=transient_s)
         if metrics.rho_max >= 1.0:
             where = int(np.argmax(trial.rho >= 1.0))
@@ -170,18 +194,27 @@ def run_ilc(
     return result
 
 
-def _resume_into(result: ILCResult, resume: ILCResult, x0s: np.ndarray, trials: int) -> int:
-    """Copy the finished trials of ``resume`` into ``result``; the index of the next trial."""
-    if len(resume) > trials:
-        raise ParameterError(f"resume holds {len(resume)} trials; this run has only {trials}")
-    for key in ("robot", "joint_names", "surface", "law", "dt", "duration", "reference", "disturbance"):
-        if resume.meta.get(key) != result.meta.get(key):
-            raise ParameterError(
-                f"cannot resume: the saved run's {key} ({resume.meta.get(key)!r}) differs from this run's "
-                f"({result.meta.get(key)!r})"
+_RESUME_META = ("robot", "joint_names", "surface", "law", "dt", "duration", "reference", "disturbance")
+
+
+def _resume_into(result: ILCResult, resume: ILCResult, x0s: np.ndarray, grid: TimeGrid, n: int) -> None:
+    """Copy the trials of ``resume`` into ``result`` after checking they belong to this run."""
+    if not isinstance(resume, ILCResult):
+        raise ResumeError(f"resume must be an ILCResult (e.g. ILCResult.load(checkpoint)), got {type(resume).__name__}")
+    if len(resume) > len(x0s):
+        raise ResumeError(f"resume holds {len(resume)} trials; this run has only {len(x0s)}")
+    for key in _RESUME_META:
+        ours = json.loads(json.dumps(result.meta.get(key), default=str))
+        if _comparable(resume.meta.get(key)) != _comparable(ours):
+            raise ResumeError(
+                f"cannot resume: the saved run has {key} = {resume.meta.get(key)!r}, this run has {ours!r}"
             )
-    for k, (trial, metrics) in enumerate(zip(resume.trials, resume.metrics), start=1):
-        if not np.array_equal(trial.x0, x0s[k - 1]):
-            raise ParameterError(f"cannot resume: trial {k} of the saved run started from another initial state")
-        result.append(trial, metrics)
-    return len(resume) + 1
+    for k, trial in enumerate(resume.trials, start=1):
+        if trial.u.shape != (grid.steps + 1, n) or not np.array_equal(trial.x0, x0s[k - 1]):
+            raise ResumeError(f"cannot resume: trial {k} of the saved run started from another initial state")
+        result.append(trial, resume.metrics[k - 1])
+
+
+def _comparable(described: object) -> object:
+    """A described object, or None for a repr with a memory address (a plain function differs in every process)."""
+    return None if isinstance(described, str) and " at 0x" in described else described

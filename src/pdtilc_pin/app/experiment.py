@@ -141,8 +141,13 @@ def _visited_configurations(reference: Any, x0: np.ndarray, duration: float) -> 
     return np.vstack([qd, np.array(paths)])
 
 
-def run_built(exp: Experiment, *, progress: Callable[..., None] | None = None) -> ILCResult:
-    """Run an experiment already built (defaults derived); the seed and config go into the metadata."""
+def run_built(
+    exp: Experiment, *, progress: Callable[..., None] | None = None, resume: ILCResult | None = None
+) -> ILCResult:
+    """Run an experiment already built (defaults derived); the seed and config go into the metadata.
+
+    ``resume``: the trials of an interrupted run of the same config, continued bit-identically.
+    """
     result = run_ilc(
         exp.robot,
         exp.reference,
@@ -155,6 +160,7 @@ def run_built(exp: Experiment, *, progress: Callable[..., None] | None = None) -
         disturbance=exp.disturbance,
         progress=progress,
         engine=exp.config.engine,
+        resume=resume,
     )
     result.meta["seed"] = exp.config.seed
     result.meta["config"] = exp.config.source_file
@@ -162,13 +168,19 @@ def run_built(exp: Experiment, *, progress: Callable[..., None] | None = None) -
 
 
 def run_experiment(
-    config: ExperimentConfig, *, progress: Callable[..., None] | bool | None = True
+    config: ExperimentConfig,
+    *,
+    progress: Callable[..., None] | bool | None = True,
+    resume: ILCResult | None = None,
 ) -> tuple[Experiment, ILCResult]:
-    """Build and run; returns the experiment (with its derived defaults) and the result."""
+    """Build and run; returns the experiment (with its derived defaults) and the result.
+
+    ``resume``: the trials of an interrupted run of the same config, continued bit-identically.
+    """
     exp = build_experiment(config)
     if progress is True:
         progress = ProgressPrinter(f"{exp.robot.name} ")
-    return exp, run_built(exp, progress=progress or None)
+    return exp, run_built(exp, progress=progress or None, resume=resume)
 
 
 def write_outputs(exp: Experiment, result: ILCResult, out: Path, *, html: bool = False) -> list[Path]:

@@ -33,6 +33,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from .._validation import as_float_array
 from ..exceptions import ConfigError, ParameterError, PdtilcError, ShapeError
 
 if TYPE_CHECKING:
@@ -58,12 +59,12 @@ def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None =
 
     ``definite=True`` requires positive definiteness, else positive semi-definiteness.
     """
-    if isinstance(value, str):
-        raise ParameterError(f"gain {name} must be numbers, got the string {value!r}")
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise ParameterError(f"gain {name} must be a vector or a square matrix of numbers, got {value!r}") from err
+        arr = as_float_array(value, f"gain {name}")
+    except PdtilcError:
+        raise
+    except ValueError as err:  # ragged lists
+        raise ShapeError(f"gain {name} must be a vector or a square matrix of numbers, got {value!r}") from err
     if arr.ndim == 0 and n is not None:
         arr = np.full(n, float(arr))
     if arr.ndim == 1:
