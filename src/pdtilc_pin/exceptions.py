@@ -75,6 +75,10 @@ class DivergenceError(PdtilcError, RuntimeError):
         self.partial = partial
 
 
+class SweepError(PdtilcError, RuntimeError):
+    """A sweep folder that holds another sweep or is in use, or a Dask cluster that cannot run the sweep."""
+
+
 class PdtilcWarning(UserWarning):
     """Root of pdtilc_pin's warnings."""
 
