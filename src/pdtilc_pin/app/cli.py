@@ -222,6 +222,34 @@ def _view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    target = Path(args.target)
+    if target.is_dir():
+        if not args.summary:
+            raise PdtilcError(f"{str(target)!r} is a folder: give --summary to summarise it, or a sweep .toml to run")
+        out = target
+    else:
+        from .sweep import load_sweep
+        from .sweep_run import describe, run_sweep
+
+        spec = load_sweep(target)
+        out = Path(args.out or spec.out or Path("results") / "sweeps" / target.stem)
+        print(f"sweep {target}: {spec.points} points × {spec.seeds} seeds = {len(spec.runs)} runs → {out}")
+        outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers)
+        print(describe(outcome, out))
+        if outcome.interrupted:
+            return 130
+        if not outcome.complete:
+            return 1
+    if args.summary:
+        from .sweep_summary import write_summary
+
+        table, written = write_summary(out)
+        print(table)
+        print(f"\nwrote {', '.join(p.name for p in written)} into {out}")
+    return 0
+
+
 def _robots(args: argparse.Namespace) -> int:
     from ..robot import available_robots, load_robot
 
@@ -268,6 +296,14 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--html", help="write a standalone HTML page to this file instead of serving")
     v.add_argument("--hold", type=float, help="seconds to keep serving after playing (default: until Ctrl-C)")
     v.set_defaults(func=_view)
+
+    w = sub.add_parser("sweep", help="run a sweep of configs on Dask (resumable), or summarise a sweep folder")
+    w.add_argument("target", help="a sweep .toml to run, or a sweep folder (with --summary)")
+    w.add_argument("--out", help="sweep folder (default: [output] dir, else results/sweeps/<name>)")
+    w.add_argument("--scheduler", help="tcp://HOST:PORT of a running Dask scheduler (default: a local cluster)")
+    w.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
+    w.add_argument("--summary", action="store_true", help="write SUMMARY.md, summary.json and figures into the folder")
+    w.set_defaults(func=_sweep)
 
     r = sub.add_parser("robots", help="list the robots that load, with DOF and mass")
     r.set_defaults(func=_robots)

@@ -91,10 +91,11 @@ SUCCESS_KEYS = ("threshold", "from_trial", "tolerance")
 
 @dataclass(frozen=True)
 class SuccessRule:
-    """A run succeeds if it did not diverge and, on every trial k ≥ ``from_trial``,
-    max over joints of the mean |e| over [Ts, T] is below ``threshold`` [rad].
+    """What the summary calls success, and its tolerance.
 
-    ``tolerance`` [rad] defines "trials to tolerance": the first trial whose
+    A run succeeds if it did not diverge and, on every trial k ≥ ``from_trial``, max over
+    joints of the mean |e| over [Ts, T] is below ``threshold`` [rad]. ``tolerance`` [rad]
+    defines "trials to tolerance": the first trial whose
     max-over-joints mean |e| after Ts is below it.
     """
 
@@ -306,7 +307,9 @@ def _base_document(raw: object, sweep_file: Path | None) -> tuple[dict[str, Any]
     if not path.is_file() and raw in shipped:
         path = shipped[raw]
     if not path.is_file():
-        raise ConfigError(f"base config {raw!r} not found (looked for {str(path)!r}); shipped configs: {sorted(shipped)}")
+        raise ConfigError(
+            f"base config {raw!r} not found (looked for {str(path)!r}); shipped configs: {sorted(shipped)}"
+        )
     return _read_toml(path), str(path.resolve())
 
 

@@ -20,10 +20,12 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import sys
+import threading
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -223,8 +225,48 @@ def _client(address: str | None, workers: int | None) -> Iterator[Any]:
         cluster.close()
 
 
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM (``kill PID``) stops the driver like Ctrl-C: finished runs kept, the in-flight ones cancelled."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _task(spec: SweepSpec, run: Run) -> RunTask:
     return RunTask(run.key, run.point, run.seed, run.doc, spec.source_file, spec.traces, spec.decimate)
+
+
+def _collect(
+    finished: Iterable[Any], runs: dict[Any, Run], store: SweepStore, outcome: SweepOutcome, bar: SweepProgress | None
+) -> None:
+    """Write each result as its future finishes; count the tasks that raised."""
+    for future in finished:
+        run = runs.pop(future)
+        status: str | None = None
+        if future.status == "finished":
+            record: RunRecord = future.result()
+            if store.write(run.key, run.params, record.rows, record.traces):
+                outcome.written += 1
+                outcome.statuses[record.status] = outcome.statuses.get(record.status, 0) + 1
+            else:
+                outcome.duplicates += 1
+            status = record.status
+        else:
+            error = future.exception() if future.status == "error" else future.status
+            outcome.failed.append((run.key, f"{type(error).__name__}: {error}"))
+        future.release()
+        if bar:
+            bar.update(status)
 
 
 def run_sweep(
@@ -277,23 +319,8 @@ def run_sweep(
                 )
                 runs[future] = run
             try:
-                for future in as_completed(list(runs)):
-                    run = runs.pop(future)
-                    status: str | None = None
-                    if future.status == "finished":
-                        record: RunRecord = future.result()
-                        if store.write(run.key, run.params, record.rows, record.traces):
-                            outcome.written += 1
-                            outcome.statuses[record.status] = outcome.statuses.get(record.status, 0) + 1
-                        else:
-                            outcome.duplicates += 1
-                        status = record.status
-                    else:
-                        error = future.exception() if future.status == "error" else future.status
-                        outcome.failed.append((run.key, f"{type(error).__name__}: {error}"))
-                    future.release()
-                    if bar:
-                        bar.update(status)
+                with _terminate_as_interrupt():
+                    _collect(as_completed(list(runs)), runs, store, outcome, bar)
             except KeyboardInterrupt:
                 outcome.interrupted = True
                 client.cancel(list(runs))

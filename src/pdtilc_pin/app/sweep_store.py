@@ -70,7 +70,11 @@ def metric_columns() -> list[tuple[str, pa.DataType]]:
     cols: list[tuple[str, pa.DataType]] = []
     for f in fields(TrialMetrics):
         if typing.get_origin(hints[f.name]) is list:
-            cols += [(f.name, pa.list_(pa.float64())), (f"{f.name}_max", pa.float64()), (f"{f.name}_mean", pa.float64())]
+            cols += [
+                (f.name, pa.list_(pa.float64())),
+                (f"{f.name}_max", pa.float64()),
+                (f"{f.name}_mean", pa.float64()),
+            ]
         else:
             cols.append((f.name, pa.float64()))
     return cols
@@ -102,9 +106,7 @@ def row_schema(axes: Mapping[str, Sequence[Any]]) -> pa.Schema:
     clash = sorted(set(axes) & reserved)
     if clash:
         raise SweepError(f"axis {clash[0]!r} clashes with a column of the table; reserved names: {sorted(reserved)}")
-    return pa.schema(
-        [*RUN_COLUMNS, *((k, param_type(v)) for k, v in axes.items()), *STATUS_COLUMNS, *metric_columns()]
-    )
+    return pa.schema([*RUN_COLUMNS, *((k, param_type(v)) for k, v in axes.items()), *STATUS_COLUMNS, *metric_columns()])
 
 
 def metric_cells(metrics: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -152,11 +154,13 @@ class SweepStore:
         if manifest.is_file():
             theirs = json.loads(manifest.read_text(encoding="utf-8"))
             if theirs.get("fingerprint") != mine["fingerprint"]:
-                differ = [k for k in ("base", "axes", "seeds", "combine", "traces", "decimate") if theirs.get(k) != mine[k]]
+                differ = ", ".join(
+                    k for k in ("base", "axes", "seeds", "combine", "traces", "decimate") if theirs.get(k) != mine[k]
+                )
                 raise SweepError(
                     f"{self.folder} holds another sweep ({theirs.get('runs')} runs, fingerprint "
-                    f"{theirs.get('fingerprint')}); this spec has {mine['runs']} runs (fingerprint {mine['fingerprint']}),"
-                    f" differing in: {', '.join(differ) or 'the resolved run documents'}. "
+                    f"{theirs.get('fingerprint')}); this spec has {mine['runs']} runs "
+                    f"(fingerprint {mine['fingerprint']}), differing in: {differ or 'the run documents'}. "
                     "Write it to another --out folder (resuming needs the same spec)."
                 )
         else:
@@ -208,7 +212,8 @@ class SweepStore:
             _atomic_write(target, save)
         stored = {k: param_value(v, self._kinds[k]) for k, v in params.items()}
         table = pa.Table.from_pylist([{**row, **stored} for row in rows], schema=self.schema)
-        _atomic_write(path, lambda p: pq.write_table(table, p))
+        # No column statistics and no embedded Arrow schema: a 10-trial run is 8 kB instead of 14 kB.
+        _atomic_write(path, lambda p: pq.write_table(table, p, write_statistics=False, store_schema=False))
         return True
 
 
