@@ -18,7 +18,7 @@ from pdtilc_pin.app.cli import main
 from pdtilc_pin.app.sweep import expand_axis, load_sweep, parse_sweep, run_hash
 from pdtilc_pin.app.sweep_run import _task, execute_run
 from pdtilc_pin.app.sweep_store import SweepStore, read_table
-from pdtilc_pin.app.sweep_summary import aggregate_points, run_outcomes, write_summary
+from pdtilc_pin.app.sweep_summary import aggregate_points, run_outcomes, summary_markdown, write_summary
 from pdtilc_pin.exceptions import ConfigError, SweepError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -381,3 +381,45 @@ def test_a_killed_driver_resumes_without_losing_or_repeating(tmp_path):
     assert f"{done_before} already in" in rerun.stdout and f"{8 - done_before} written now" in rerun.stdout
     assert not list((out / "points").glob(".*"))  # no temporary file left behind
     assert_each_run_once(out, load_sweep(spec_path))
+
+
+# -- the shipped sweep and the benchmark, as the README states them ---------------------------
+
+README = ROOT / "README.md"
+SHIPPED = ROOT / "examples" / "sweeps" / "initial_states.toml"
+SHIPPED_SUMMARY = ROOT / "examples" / "sweeps" / "initial_states.summary.json"
+
+
+def test_readme_table_is_the_shipped_sweep_summary():
+    doc = json.loads(SHIPPED_SUMMARY.read_text())
+    spec = load_sweep(SHIPPED)
+    assert spec.points == 3 and spec.seeds == 50
+    assert sorted(r["run"] for r in doc["runs"]) == sorted(r.key for r in spec.runs)  # all runs of this very spec
+    points = aggregate_points(doc["runs"], doc["axes"])  # re-aggregated from the per-run records
+    assert summary_markdown(points, doc["axes"], spec.success) in README.read_text()
+
+
+@pytest.mark.parametrize("spread", [10.0, 40.0], ids=["x1", "x4"])
+def test_shipped_sweep_records_reproduce(spread):
+    spec = load_sweep(SHIPPED)
+    run = next(r for r in spec.runs if r.params["initial_state.spread"] == spread)
+    recorded = next(r for r in json.loads(SHIPPED_SUMMARY.read_text())["runs"] if r["run"] == run.key)
+    rows = execute_run(_task(spec, run)).rows
+    errors = [row["mae_after_ts_max"] for row in rows]
+    assert len(errors) == 10 and recorded["status"] == "ok"
+    assert errors[-1] == pytest.approx(recorded["final_error"], rel=1e-6)
+    assert recorded["success"] == all(e < 0.004 for e in errors[1:])
+    assert recorded["trials_to_tol"] == next(k for k, e in enumerate(errors, start=1) if e < 1e-3)
+    assert max(row["peak_torque_max"] for row in rows) == pytest.approx(recorded["peak_torque"], rel=1e-6)
+
+
+def test_readme_sweep_benchmark_is_the_measured_one():
+    bench = json.loads((ROOT / "benchmarks" / "sweep_results.json").read_text())
+    text = README.read_text()
+    rate = bench["runs_per_s"]
+    assert f"{rate['loop']:.2f} runs/s in a plain loop" in text
+    assert f"{rate['sweep1']:.2f} runs/s as a sweep on 1 worker" in text
+    assert f"{rate['sweep2']:.2f} runs/s on 2 workers" in text
+    assert f"overhead with one worker {100 * bench['overhead_1_worker']:+.1f} %" in text
+    assert f"speed-up with 2 workers {bench['speedup_2_workers']:.2f}×" in text
+    assert f"load average {bench['load_average_before'][0]:.1f}" in text

@@ -215,7 +215,7 @@ def _client(address: str | None, workers: int | None) -> Iterator[Any]:
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address=":0",  # any free port: several sweeps (or users) on one machine
         silence_logs=logging.ERROR,
     )
     try:

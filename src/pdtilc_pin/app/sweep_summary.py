@@ -5,11 +5,13 @@ Per run (one seed of one point), from its rows, with e_k = max over joints of th
 
 - final error: e_K at the run's last trial K (runs that did not diverge);
 - trials to tolerance: the first k with e_k < ``tolerance`` (none if never);
+- peak torque: max |u| over the run's trials and joints [N·m]; the same after the transient
+  (t ≥ ``transient_s`` of the metrics, 2 s by default);
 - success: the run did not diverge and e_k < ``threshold`` for every trial k ≥ ``from_trial``
   (the last trial alone if the run has fewer trials).
 
 Per point, over its seeds: the success rate (diverged runs count as failures), the median and
-the worst final error, the median trials to tolerance over the runs that reached it.
+the worst final error, the median trials to tolerance over the runs that reached it, the median peak torque.
 Written into the folder: ``SUMMARY.md``, ``summary.json`` (points and runs) and PNG figures —
 lines against one axis, heatmaps for two, one line figure per axis (the others pooled) for more.
 """
@@ -29,6 +31,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..exceptions import SweepError  # noqa: E402
 from .sweep import SuccessRule  # noqa: E402
@@ -43,7 +46,8 @@ def run_outcomes(folder: str | os.PathLike[str]) -> tuple[dict[str, Any], list[d
     rule = SuccessRule(**manifest["success"])
     axes = list(manifest["axes"])
     table = read_table(folder)
-    names = ["point", "run", "seed", "status", "trial", "diverged_trial", "mae_after_ts_max", *axes]
+    names = ["point", "run", "seed", "status", "trial", "diverged_trial", "mae_after_ts_max", "peak_torque_max",
+             "peak_torque_after_transient_max", "transient_s", *axes]  # fmt: skip
     cols = table.select(names).to_pydict()
     by_run: dict[str, dict[str, Any]] = {}
     for i, key in enumerate(cols["run"]):
@@ -57,10 +61,18 @@ def run_outcomes(folder: str | os.PathLike[str]) -> tuple[dict[str, Any], list[d
                 "status": cols["status"][i],
                 "diverged_trial": cols["diverged_trial"][i],
                 "errors": {},
+                "peak_torque": None,
+                "peak_torque_late": None,
             },
         )
         if cols["mae_after_ts_max"][i] is not None:
             rec["errors"][int(cols["trial"][i])] = float(cols["mae_after_ts_max"][i])
+        if cols["peak_torque_max"][i] is not None:
+            rec["peak_torque"] = max(rec["peak_torque"] or 0.0, float(cols["peak_torque_max"][i]))
+        late = cols["peak_torque_after_transient_max"][i]
+        if late is not None and math.isfinite(late):
+            rec["peak_torque_late"] = max(rec["peak_torque_late"] or 0.0, float(late))
+            manifest.setdefault("transient_s", cols["transient_s"][i])
     records = [_judge(rec, rule) for rec in by_run.values()]
     records.sort(key=lambda r: (r["point"], r["seed"]))
     return manifest, records
@@ -93,6 +105,8 @@ def aggregate_points(records: Sequence[Mapping[str, Any]], axes: Sequence[str]) 
     for point, recs in groups.items():
         finals = [r["final_error"] for r in recs if r["final_error"] is not None]
         reached = [r["trials_to_tol"] for r in recs if r["trials_to_tol"] is not None]
+        torques = [r["peak_torque"] for r in recs if r["peak_torque"] is not None]
+        late = [r["peak_torque_late"] for r in recs if r["peak_torque_late"] is not None]
         successes = sum(bool(r["success"]) for r in recs)
         points.append(
             {
@@ -110,6 +124,8 @@ def aggregate_points(records: Sequence[Mapping[str, Any]], axes: Sequence[str]) 
                 "reached_tol": len(reached),
                 "judged_trials": sum(r["judged_trials"] for r in recs),
                 "judged_below": sum(r["judged_below"] for r in recs),
+                "peak_torque_median": float(np.median(torques)) if torques else None,
+                "peak_torque_late_median": float(np.median(late)) if late else None,
             }
         )
     return _sorted(points, axes)
@@ -143,6 +159,8 @@ def summary_markdown(points: Sequence[Mapping[str, Any]], axes: Sequence[str], r
         "median final error [rad]",
         "worst final error [rad]",
         f"median trials to {rule.tolerance:g} rad (runs reaching it)",
+        "median peak torque [N·m]",
+        "… after the transient [N·m]",
     ]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for p in points:
@@ -156,6 +174,8 @@ def summary_markdown(points: Sequence[Mapping[str, Any]], axes: Sequence[str], r
             _sci(p["final_error_median"]),
             _sci(p["final_error_max"]),
             ("–" if ttt is None else f"{ttt:g}") + f" ({p['reached_tol']}/{p['runs']})",
+            "–" if p["peak_torque_median"] is None else f"{p['peak_torque_median']:.3g}",
+            "–" if p["peak_torque_late_median"] is None else f"{p['peak_torque_late_median']:.3g}",
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -208,6 +228,7 @@ def _line_figure(points: Sequence[Mapping[str, Any]], axis: str, path: Path, not
     axs[0].legend()
     axs[1].plot(x[order], ttt[order], "o-")
     axs[1].set_ylabel("median trials to tolerance")
+    axs[1].yaxis.set_major_locator(MaxNLocator(integer=True))
     axs[2].plot(x[order], rate[order], "o-")
     axs[2].set_ylim(-5, 105)
     axs[2].set_ylabel("success rate [%]")
@@ -299,7 +320,8 @@ def write_summary(folder: str | os.PathLike[str]) -> tuple[str, list[Path]]:
             f"{len(records)} of {manifest['runs']} runs stored ({manifest['points']} points × {manifest['seeds']} "
             f"seeds){f'; {missing} not run yet' if missing else ''}. {success_sentence(rule)} "
             f"Final error: max over joints of the mean |e| after Ts at the last trial, over the runs that did not "
-            f"diverge.",
+            f"diverge. Peak torque: max |u| over the run's trials and joints, median over its seeds; after the "
+            f"transient: over t ≥ {manifest.get('transient_s')} s.",
             "",
             table,
             "",
@@ -308,6 +330,12 @@ def write_summary(folder: str | os.PathLike[str]) -> tuple[str, list[Path]]:
         ]
     )
     (folder / "SUMMARY.md").write_text(text, encoding="utf-8")
-    doc = {"success": manifest["success"], "axes": axes, "points": points, "runs": records}
+    doc = {
+        "success": manifest["success"],
+        "transient_s": manifest.get("transient_s"),
+        "axes": axes,
+        "points": points,
+        "runs": records,
+    }
     (folder / "summary.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
     return table, [folder / "SUMMARY.md", folder / "summary.json", *figures]
