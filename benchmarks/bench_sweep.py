@@ -17,7 +17,10 @@ so the three are interleaved: ``--repeats`` rounds of (loop, 1 worker, 2 workers
 new block of ``--block`` runs (new seeds), and the times are summed per way. Overhead with one
 worker = Σ sweep₁ / Σ loop − 1 in wall time, and in CPU time (driver, with the scheduler it
 hosts, plus workers, against the loop's process), which the other users' load moves far less;
-speed-up = Σ sweep₁ / Σ sweep₂ in wall time.
+speed-up = Σ sweep₁ / Σ sweep₂ in wall time. The driver's CPU is also split (runs of 20 ms on
+1 worker) into an idle part (event loops of the scheduler, nanny and client, as a fraction of a
+core) and a part per task (scheduling, transfer, one Parquet file); ``--driver-only`` measures
+just that. In the rounds, the driver hosts both clusters, so its CPU counts two idle parts.
 """
 
 from __future__ import annotations
@@ -79,17 +82,55 @@ def timed_sweep(spec, cluster: LocalCluster, folder: Path) -> tuple[float, float
     return wall, cpu, workers_cpu(cluster) - workers0
 
 
+def tiny_doc(seeds: int, first_seed: int) -> dict:
+    """Runs of 2 trials of 1 s (about 20 ms each): what the driver spends per task shows."""
+    return {
+        "base": "paper",
+        "seeds": seeds,
+        "set": {"run.trials": 2, "run.duration": 1.0, "surface.Ts": 0.5, "run.seed": first_seed},
+    }
+
+
+def driver_costs(folder: Path) -> dict:
+    """The driver's CPU: idle (scheduler, nanny and client event loops) and per task, on 1 worker."""
+    cluster, _ = start_cluster(1, folder)
+    try:
+        cpu0, t0 = time.process_time(), time.perf_counter()
+        time.sleep(10.0)
+        idle = (time.process_time() - cpu0) / (time.perf_counter() - t0)
+        costs = {}
+        for n in (10, 100):
+            spec = parse_sweep(tiny_doc(n, first_seed=1000 * n))
+            wall, cpu, _ = timed_sweep(spec, cluster, folder / f"tiny{n}")
+            costs[n] = (wall, cpu)
+    finally:
+        cluster.close()
+    (w10, c10), (w100, c100) = costs[10], costs[100]
+    per_task = ((c100 - c10) - idle * (w100 - w10)) / 90
+    return {"idle_cpu_fraction": idle, "cpu_ms_per_task": 1e3 * per_task, "tiny_runs_per_s": 100 / w100}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", default=str(Path(__file__).with_name("sweep_results.json")))
     parser.add_argument("--block", type=int, default=16, help="runs per block (even: 2 spreads)")
     parser.add_argument("--repeats", type=int, default=3, help="rounds of (loop, 1 worker, 2 workers)")
+    parser.add_argument("--driver-only", action="store_true", help="only measure the driver's costs (into --json)")
     args = parser.parse_args()
+    if args.driver_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            driver = driver_costs(Path(tmp))
+        doc = json.loads(Path(args.json).read_text()) if Path(args.json).is_file() else {}
+        doc["driver"] = driver
+        Path(args.json).write_text(json.dumps(doc, indent=2) + "\n")
+        print(f"driver: {driver}")
+        return
     load_before = os.getloadavg()
     times: dict[str, list[float]] = {"loop": [], "sweep1": [], "sweep2": []}
     cpu = {"loop": 0.0, "sweep1_driver": 0.0, "sweep1_workers": 0.0, "sweep2_driver": 0.0, "sweep2_workers": 0.0}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        driver = driver_costs(folder)
         one, start1 = start_cluster(1, folder)
         two, start2 = start_cluster(2, folder)
         try:
@@ -122,6 +163,7 @@ def main() -> None:
         "runs_per_s": {k: n / v for k, v in total.items()},
         "cluster_start_s": {"1_worker": start1, "2_workers": start2},
         "cpu_ms_per_run": {k: 1e3 * v / n for k, v in cpu.items()},
+        "driver": driver,
         "overhead_1_worker": total["sweep1"] / total["loop"] - 1.0,
         "cpu_overhead_1_worker": (cpu["sweep1_driver"] + cpu["sweep1_workers"]) / cpu["loop"] - 1.0,
         "speedup_2_workers": total["sweep1"] / total["sweep2"],

@@ -316,28 +316,36 @@ def start_cluster(tmp_path: Path, workers: int) -> tuple[str, list[subprocess.Po
         raise
 
 
-@pytest.mark.slow
-def test_external_scheduler_runs_the_sweep_and_resumes(tmp_path, capsys):
-    address, procs = start_cluster(tmp_path, 2)
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    """A scheduler and two workers, shared by the two tests below (the second kills a worker)."""
+    address, procs = start_cluster(tmp_path_factory.mktemp("cluster"), 2)
     try:
-        spec_path = write_spec(tmp_path, "seeds = 2\n", '"run.dt" = [0.001, 0.1]\n')
-        out = tmp_path / "out"
-        assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--summary"]) == 0
-        spec = load_sweep(spec_path)
-        assert_each_run_once(out, spec)
-        statuses = dict(zip(read_table(out)["run"].to_pylist(), read_table(out)["status"].to_pylist()))
-        assert sorted(statuses.values()) == ["diverged", "diverged", "ok", "ok"]
-        assert (out / "SUMMARY.md").is_file() and (out / "sweep_run_dt.png").is_file()
-        assert "4 written now (2 diverged, 2 ok)" in capsys.readouterr().out
-        assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address]) == 0
-        assert "4 already in" in capsys.readouterr().out
+        yield address, procs
     finally:
         stop(procs)
 
 
 @pytest.mark.slow
-def test_a_worker_killed_mid_sweep_loses_and_repeats_nothing(tmp_path):
-    address, procs = start_cluster(tmp_path, 2)
+def test_external_scheduler_runs_the_sweep_and_resumes(tmp_path, capsys, cluster):
+    address, _ = cluster
+    spec_path = write_spec(tmp_path, "seeds = 2\n", '"run.dt" = [0.001, 0.1]\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--summary"]) == 0
+    spec = load_sweep(spec_path)
+    assert_each_run_once(out, spec)
+    statuses = dict(zip(read_table(out)["run"].to_pylist(), read_table(out)["status"].to_pylist()))
+    assert sorted(statuses.values()) == ["diverged", "diverged", "ok", "ok"]
+    assert (out / "SUMMARY.md").is_file() and (out / "sweep_run_dt.png").is_file()
+    assert "4 written now (2 diverged, 2 ok)" in capsys.readouterr().out
+    assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address]) == 0
+    assert "4 already in" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_sweep_loses_and_repeats_nothing(tmp_path, cluster):
+    address, procs = cluster
+    driver = None
     try:
         spec_path = write_spec(tmp_path, "seeds = 4\n", '"surface.lam" = [0.4, 0.6]\n', engine="python", duration=0.5)
         out = tmp_path / "out"
@@ -346,7 +354,6 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_nothing(tmp_path):
              "--scheduler", address],
             env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
-        procs.append(driver)
         wait_for_files(out / "points", 2, driver)
         victim = procs[1]
         victim.send_signal(signal.SIGKILL)
@@ -356,18 +363,39 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_nothing(tmp_path):
         assert "8 written now" in log and "0 failed" in log
         assert_each_run_once(out, load_sweep(spec_path))
     finally:
-        stop(procs)
+        if driver is not None:
+            stop([driver])
 
 
 @pytest.mark.slow
-def test_a_killed_driver_resumes_without_losing_or_repeating(tmp_path):
-    spec_path = write_spec(tmp_path, "seeds = 4\n", '"surface.lam" = [0.4, 0.6]\n', engine="python", duration=0.5)
+def test_a_stopped_or_killed_driver_resumes_without_losing_or_repeating(tmp_path):
+    """SIGTERM (like Ctrl-C): the driver stops its cluster and exits 130; SIGKILL of the driver and its
+    cluster: nothing half-written; each rerun runs only what is missing, the last one completes."""
+    import psutil
+
+    spec_path = write_spec(tmp_path, "seeds = 6\n", '"surface.lam" = [0.4, 0.6]\n', engine="python", duration=0.5)
     out = tmp_path / "out"
     command = [sys.executable, "-m", "pdtilc_pin.app.cli", "sweep", str(spec_path), "--out", str(out), "--workers", "1"]
-    driver = subprocess.Popen(command, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              start_new_session=True)  # fmt: skip
+
+    def launch() -> subprocess.Popen:
+        return subprocess.Popen(command, env=env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                start_new_session=True)  # fmt: skip
+
+    driver = launch()
     try:
         wait_for_files(out / "points", 2, driver)
+        children = psutil.Process(driver.pid).children(recursive=True)
+        assert children  # the local cluster's processes
+        driver.send_signal(signal.SIGTERM)
+        log, _ = driver.communicate(timeout=60)
+        assert driver.returncode == 130, log
+        assert "interrupted: the runs in flight are lost" in log
+        _, alive = psutil.wait_procs(children, timeout=30)
+        assert not alive  # the cluster went with the driver
+        first = len(list((out / "points").glob("*.parquet")))
+
+        driver = launch()
+        wait_for_files(out / "points", first + 2, driver)
         os.killpg(driver.pid, signal.SIGKILL)  # the driver and its local cluster, at once
         driver.wait(timeout=10)
     finally:
@@ -375,10 +403,10 @@ def test_a_killed_driver_resumes_without_losing_or_repeating(tmp_path):
             os.killpg(driver.pid, signal.SIGKILL)
             driver.wait()
     done_before = len(list((out / "points").glob("*.parquet")))
-    assert 2 <= done_before < 8
+    assert first + 2 <= done_before < 12
     rerun = subprocess.run(command, env=env(), capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
-    assert f"{done_before} already in" in rerun.stdout and f"{8 - done_before} written now" in rerun.stdout
+    assert f"{done_before} already in" in rerun.stdout and f"{12 - done_before} written now" in rerun.stdout
     assert not list((out / "points").glob(".*"))  # no temporary file left behind
     assert_each_run_once(out, load_sweep(spec_path))
 

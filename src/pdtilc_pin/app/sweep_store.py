@@ -163,8 +163,8 @@ class SweepStore:
                     f"(fingerprint {mine['fingerprint']}), differing in: {differ or 'the run documents'}. "
                     "Write it to another --out folder (resuming needs the same spec)."
                 )
-        else:
-            _atomic_write(manifest, lambda p: p.write_text(json.dumps(mine, indent=1, default=str), encoding="utf-8"))
+        # Written anew each time: what the fingerprint leaves out (the success rule) follows the spec.
+        _atomic_write(manifest, lambda p: p.write_text(json.dumps(mine, indent=1, default=str), encoding="utf-8"))
         for folder in (self.points, self.traces):
             for stale in folder.glob(".*.tmp-*") if folder.is_dir() else ():
                 stale.unlink()
