@@ -71,7 +71,7 @@ def stop(procs: list[subprocess.Popen]) -> None:
             proc.terminate()
     for proc in procs:
         try:
-            proc.wait(timeout=10)
+            proc.wait(timeout=5)
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
@@ -318,7 +318,7 @@ def start_cluster(tmp_path: Path, workers: int) -> tuple[str, list[subprocess.Po
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """A scheduler and two workers, shared by the two tests below (the second kills a worker)."""
+    """A scheduler and two workers, shared by the three tests below (the second kills a worker)."""
     address, procs = start_cluster(tmp_path_factory.mktemp("cluster"), 2)
     try:
         yield address, procs
@@ -368,9 +368,10 @@ def test_a_worker_killed_mid_sweep_loses_and_repeats_nothing(tmp_path, cluster):
 
 
 @pytest.mark.slow
-def test_a_stopped_or_killed_driver_resumes_without_losing_or_repeating(tmp_path):
-    """SIGTERM (like Ctrl-C): the driver stops its cluster and exits 130; SIGKILL of the driver and its
-    cluster: nothing half-written; each rerun runs only what is missing, the last one completes."""
+def test_a_stopped_or_killed_driver_resumes_without_losing_or_repeating(tmp_path, capsys, cluster):
+    """SIGTERM (like Ctrl-C): the driver stops its local cluster and exits 130; SIGKILL of the driver and
+    its cluster: nothing half-written; each rerun runs only what is missing; the last one (on the external
+    cluster, in this process) completes the sweep."""
     import psutil
 
     spec_path = write_spec(tmp_path, "seeds = 6\n", '"surface.lam" = [0.4, 0.6]\n', engine="python", duration=0.5)
@@ -404,9 +405,9 @@ def test_a_stopped_or_killed_driver_resumes_without_losing_or_repeating(tmp_path
             driver.wait()
     done_before = len(list((out / "points").glob("*.parquet")))
     assert first + 2 <= done_before < 12
-    rerun = subprocess.run(command, env=env(), capture_output=True, text=True, timeout=300)
-    assert rerun.returncode == 0, rerun.stdout + rerun.stderr
-    assert f"{done_before} already in" in rerun.stdout and f"{12 - done_before} written now" in rerun.stdout
+    assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", cluster[0]]) == 0
+    log = capsys.readouterr().out
+    assert f"{done_before} already in" in log and f"{12 - done_before} written now" in log
     assert not list((out / "points").glob(".*"))  # no temporary file left behind
     assert_each_run_once(out, load_sweep(spec_path))
 
