@@ -405,7 +405,9 @@ def test_a_stopped_or_killed_driver_resumes_without_losing_or_repeating(tmp_path
             driver.wait()
     done_before = len(list((out / "points").glob("*.parquet")))
     assert first + 2 <= done_before < 12
-    assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", cluster[0]]) == 0
+    # The scheduler may also come from the file: [dask] is not part of the sweep's fingerprint.
+    spec_path.write_text(spec_path.read_text().replace("[axes]", f'[dask]\nscheduler = "{cluster[0]}"\n[axes]'))
+    assert main(["sweep", str(spec_path), "--out", str(out)]) == 0
     log = capsys.readouterr().out
     assert f"{done_before} already in" in log and f"{12 - done_before} written now" in log
     assert not list((out / "points").glob(".*"))  # no temporary file left behind
