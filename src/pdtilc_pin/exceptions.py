@@ -79,6 +79,10 @@ class KernelUnavailableError(PdtilcError, RuntimeError):
     """The compiled kernel is required (``PDTILC_REQUIRE_KERNEL``) but missing or broken."""
 
 
+class SweepError(PdtilcError, RuntimeError):
+    """A sweep folder that holds another sweep or is in use, or a Dask cluster that cannot run the sweep."""
+
+
 class PdtilcWarning(UserWarning):
     """Root of pdtilc_pin's warnings."""
 
