@@ -110,16 +110,16 @@ def test_grid_of_lists_with_seeds_sets_every_key_path():
         {
             "base": base_doc(seed=7),
             "seeds": 3,
-            "axes": {"surface.lam": [0.3, 0.5], "gains.margin": [10.0, 20.0, 30.0]},
+            "axes": {"surface.lam": [0.3, 0.5], "surface.alpha": [10.0, 20.0, 30.0]},
         }
     )
     assert spec.points == 6 and len(spec.runs) == 18
-    assert {(r.params["surface.lam"], r.params["gains.margin"]) for r in spec.runs} == {
+    assert {(r.params["surface.lam"], r.params["surface.alpha"]) for r in spec.runs} == {
         (lam, m) for lam in (0.3, 0.5) for m in (10.0, 20.0, 30.0)
     }
     for run in spec.runs:
         assert run.doc["surface"]["lam"] == run.params["surface.lam"]
-        assert run.doc["gains"]["margin"] == run.params["gains.margin"]
+        assert run.doc["surface"]["alpha"] == run.params["surface.alpha"]
         assert run.doc["surface"]["Ts"] == 0.5  # the base is kept
     for point in {r.point for r in spec.runs}:
         assert sorted(r.seed for r in spec.runs if r.point == point) == [7, 8, 9]
