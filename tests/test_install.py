@@ -23,6 +23,14 @@ def test_non_editable_install_loads_two_link(tmp_path):
     build_env = {**os.environ, "PDTILC_NO_KERNEL": "1"}
     subprocess.run(cmd, check=True, cwd=tmp_path, capture_output=True, timeout=300, env=build_env)
     assert (target / "pdtilc_pin" / "urdf" / "two_link_arm.urdf").is_file()
+    assert (target / "pdtilc_pin" / "py.typed").is_file()  # PEP 561: the type hints ship
+    # One source for the version: the wheel's metadata is __version__ of the package.
+    from pdtilc_pin import __version__
+
+    (dist_info,) = target.glob("pdtilc_pin-*.dist-info")
+    metadata = (dist_info / "METADATA").read_text(encoding="utf-8")
+    assert f"\nVersion: {__version__}\n" in metadata
+    assert "Requires-Dist: Pillow" in metadata and "Requires-Dist: u-msgpack-python" in metadata
     script = (
         "import pdtilc_pin, pathlib; "
         "r = pdtilc_pin.load_robot('two_link'); "

@@ -3,7 +3,7 @@
 The arm moves in the vertical x–z plane (gravity along −z). Both joints turn about
 −y, so a positive angle lifts the link and angles are measured from the horizontal,
 as in the paper. Its dynamics are the textbook (Spong) form, which corrects the
-typos of the paper's printed D and C (see DESIGN.md §1)::
+typos of the paper's printed D and C (see docs/paper.md)::
 
     D11 = m1·lc1² + m2·(l1² + lc2² + 2·l1·lc2·cos q2) + I1 + I2      [kg·m²]
     D12 = D21 = m2·(lc2² + l1·lc2·cos q2) + I2

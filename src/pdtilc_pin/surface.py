@@ -72,7 +72,7 @@ class PredefinedTimeSurface:
 
     @classmethod
     def paper(cls, lam: float = 0.5, Ts: float = 8.0) -> PredefinedTimeSurface:
-        """Table 2: Ts = 8 s, a = 1.4, b = 1, α = 100 (λ = 0.5 by default; see DESIGN.md §4)."""
+        """Table 2: Ts = 8 s, a = 1.4, b = 1, α = 100 (λ = 0.5 by default; see docs/paper.md)."""
         return cls(Ts=Ts, lam=lam, a=1.4, b=1.0, alpha=100.0)
 
     @property

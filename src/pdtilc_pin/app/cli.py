@@ -159,7 +159,7 @@ def _ambiguities(args: argparse.Namespace) -> str:
             "- The surface keeps the exponential term for the whole trial (tΔ = never): the paper's switch at tΔ "
             "makes S jump, which the H2·Ṡ term turns into an impulse.",
             "- The printed D and C matrices have typos; the arm is the textbook (Spong) model with a symmetric "
-            "inertia matrix (DESIGN.md §1).",
+            "inertia matrix (docs/paper.md, 'Typos in the printed model').",
             "- The algebraic loop of the closed-loop law is solved exactly with measured q̈: (M − H2)·q̈ = u0 + d − h.",
         ]
     )

@@ -1,6 +1,6 @@
 """The paper's experiment (§5, Tables 1–2): Case 1, Case 2, claims, sensitivity.
 
-Ambiguities are exposed, not hidden (DESIGN.md §4): the trial length (text 20 s,
+Ambiguities are exposed, not hidden (docs/paper.md): the trial length (text 20 s,
 Table 2 30 s; default 20 s and both reported), λ ("p = 7" is not a valid λ; default
 0.5 with λ ∈ {1/7, 0.5, 0.7} reported), and the integrator (fixed-step RK4, 1 ms).
 """
