@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 import sys
@@ -67,9 +68,52 @@ def test_paper_prints_the_table(capsys, tmp_path):
 
 
 def test_bad_lambda_is_a_clean_error(capsys, tmp_path):
-    assert main(["paper", "--lam", "1.0", "--trials", "1", "--duration", "9", "--out", str(tmp_path)]) == 2
-    err = capsys.readouterr().err
-    assert "pdtilc: error:" in err and "0 < λ < 1, got 1.0" in err
+    out = tmp_path / "never"
+    assert main(["paper", "--lam", "1.0", "--trials", "1", "--duration", "9", "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert "pdtilc: error:" in captured.err and "0 < λ < 1, got 1.0" in captured.err
+    # Refused before anything runs: no case header, no output folder.
+    assert captured.out == "" and captured.err.startswith("pdtilc: error:") and not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--trials", "0"], "--trials must be an integer >= 1, got 0"),
+        (["--seed", "-1"], "--seed must be a non-negative integer, got -1"),
+        (["--dt", "0.003", "--duration", "10"], "must be a whole number of steps"),
+    ],
+)
+def test_paper_arguments_are_checked_first(capsys, tmp_path, args, message):
+    assert main(["paper", *args, "--out", str(tmp_path / "never")]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and message in captured.err and not (tmp_path / "never").exists()
+
+
+def test_version_is_the_package_version(capsys):
+    from pdtilc_pin import __version__
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"pdtilc {__version__}"
+
+
+def test_help_is_plain_text_and_every_option_explains_itself():
+    from pdtilc_pin.app.cli import build_parser
+
+    parser = build_parser()
+    assert "``" not in parser.format_help() and ":mod:" not in parser.format_help()
+    subparsers = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for name, sub in subparsers.choices.items():
+        for action in sub._actions:
+            if action.dest != "help":
+                assert action.help, f"pdtilc {name} {action.option_strings or action.dest} has no help"
+
+
+def test_shipped_config_writes_into_results_of_the_working_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", "paper_case2", "--trials", "1", "--duration", "9"]) == 0
+    assert (tmp_path / "results" / "paper_case2" / "run" / "metrics.json").is_file()
 
 
 def test_duration_not_longer_than_ts(capsys, tmp_path):

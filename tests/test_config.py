@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -121,3 +123,17 @@ def test_overrides_are_revalidated():
     config = parse_config(_cfg(surface={"Ts": 8.0}, run={"duration": 20.0}))
     with pytest.raises(p.ConfigError, match="surface.Ts = 8.0 s must be shorter than run.duration = 5.0 s"):
         config.with_overrides(duration=5.0)
+
+
+def test_output_dir_resolves_against_the_config_like_the_robot(tmp_path):
+    folder = tmp_path / "experiments"
+    folder.mkdir()
+    (folder / "exp.toml").write_text('[robot]\nsource = "two_link"\n[output]\ndir = "out/here"\n')
+    assert load_config(folder / "exp.toml").output_dir() == folder / "out" / "here"
+    (folder / "abs.toml").write_text(f'[robot]\nsource = "two_link"\n[output]\ndir = "{tmp_path / "abs"}"\n')
+    assert load_config(folder / "abs.toml").output_dir() == tmp_path / "abs"
+    # A command-line override is a path of the caller's working folder, not of the config.
+    assert load_config(folder / "exp.toml").with_overrides(out="cli").output_dir() == Path("cli")
+    # Without [output] dir: results/<robot> under the working folder.
+    (folder / "none.toml").write_text('[robot]\nsource = "two_link"\n')
+    assert load_config(folder / "none.toml").output_dir() == Path("results") / "two_link"

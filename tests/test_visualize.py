@@ -225,3 +225,25 @@ def test_live_server_smoke(short_run):
     finally:
         viewer.window.server_proc.kill()
         viewer.window.server_proc.wait()
+
+
+def test_view_finds_the_runs_that_pdtilc_run_writes(tmp_path, short_run):
+    """`pdtilc run` saves into results/<robot>/run/: `pdtilc view results/` must find it."""
+    short_run.save(tmp_path / "results" / "two_link" / "run")
+    short_run.save(tmp_path / "results" / "two_link" / "run_partial")  # a divergence's leftovers: not shown
+    runs = load_results(tmp_path / "results")
+    assert list(runs) == ["two_link/run"]
+    assert len(runs["two_link/run"]) == 3
+
+
+def test_view_refuses_runs_of_several_robots(tmp_path, short_run):
+    import json
+
+    short_run.save(tmp_path / "case1")
+    short_run.save(tmp_path / "ur5" / "run")
+    doc_path = tmp_path / "ur5" / "run" / "metrics.json"
+    doc = json.loads(doc_path.read_text())
+    doc["meta"]["robot"] = "ur5"
+    doc_path.write_text(json.dumps(doc))
+    with pytest.raises(p.ResultFormatError, match=r"runs of 2 robots \(two_link: Case 1; ur5: ur5/run\)"):
+        load_results(tmp_path)

@@ -11,7 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..exceptions import DivergenceError, PdtilcError
+from .. import __version__
+from ..exceptions import DivergenceError, ParameterError, PdtilcError
 from ..learning import ProgressPrinter
 from ..results import ILCResult
 from .paper import (
@@ -28,6 +29,12 @@ from .plots import write_figures
 from .report import console_table, write_report
 
 __all__ = ["main"]
+
+DESCRIPTION = (
+    "Predefined-time PD-type iterative learning control for URDF arms. "
+    "`pdtilc paper` reproduces the paper's experiment, `pdtilc run` runs a TOML config on any arm, "
+    "`pdtilc view` plays saved trials in Meshcat, `pdtilc robots` lists the arms that load."
+)
 
 
 @contextlib.contextmanager
@@ -51,7 +58,26 @@ def _lam_label(lam: float) -> str:
     return "1/7" if abs(lam - 1 / 7) < 1e-12 else f"{lam:g}"
 
 
+def _check_paper_args(args: argparse.Namespace) -> None:
+    """Refuse bad arguments before anything runs, prints or is written (the checks run_ilc makes)."""
+    from ..simulate import TimeGrid
+    from ..surface import PredefinedTimeSurface
+
+    if args.trials < 1:
+        raise ParameterError(f"--trials must be an integer >= 1, got {args.trials}")
+    if args.seed < 0:
+        raise ParameterError(f"--seed must be a non-negative integer, got {args.seed}")
+    surface = PredefinedTimeSurface.paper(lam=args.lam)  # 0 < λ < 1
+    TimeGrid(args.duration, args.dt)  # dt > 0, T a whole number of steps
+    if not surface.Ts < args.duration:
+        raise ParameterError(
+            f"the predefined time Ts = {surface.Ts!r} s must be shorter than the trial duration "
+            f"{args.duration!r} s, or no error after Ts is measured"
+        )
+
+
 def _paper(args: argparse.Namespace) -> int:
+    _check_paper_args(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cases = [1, 2] if args.case == "all" else [int(args.case)]
@@ -175,10 +201,13 @@ def _run(args: argparse.Namespace) -> int:
         source = shipped[args.config]
     if not source.is_file():
         raise PdtilcError(f"config file not found: {args.config!r}; shipped configs are {sorted(shipped)}")
-    config = load_config(source).with_overrides(
+    loaded = load_config(source)
+    # A shipped config lives inside the package: its results go to results/<name> here, not beside it.
+    default_out = f"results/{args.config}" if source == shipped.get(args.config) and loaded.out is None else None
+    config = loaded.with_overrides(
         trials=args.trials,
         duration=args.duration,
-        out=args.out,
+        out=args.out or default_out,
         seed=args.seed,
         engine=args.engine,
         html=True if args.html else None,
@@ -235,16 +264,24 @@ def _robots(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pdtilc``."""
-    parser = argparse.ArgumentParser(prog="pdtilc", description=__doc__)
+    parser = argparse.ArgumentParser(prog="pdtilc", description=DESCRIPTION)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("paper", help="reproduce the paper's experiment (Case 1 and Case 2)")
-    p.add_argument("--case", choices=["1", "2", "all"], default="all")
-    p.add_argument("--trials", type=int, default=PAPER_TRIALS)
+    p.add_argument(
+        "--case",
+        choices=["1", "2", "all"],
+        default="all",
+        help="1: no disturbance, 2: with d(t) = [3·sin t, 1 − e^(−t)], all: both (default)",
+    )
+    p.add_argument(
+        "--trials", type=int, default=PAPER_TRIALS, help=f"learning trials per case (default {PAPER_TRIALS})"
+    )
     p.add_argument("--duration", type=float, default=PAPER_DURATION, help="trial length T [s] (default 20)")
     p.add_argument("--lam", type=float, default=0.5, help="surface exponent λ in (0, 1) (default 0.5)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random initial states")
-    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random initial states (default 0)")
+    p.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 0.001)")
     p.add_argument("--out", default="results", help="output folder (default results/)")
     p.add_argument("--no-sensitivity", action="store_true", help="skip the λ and T = 30 s sensitivity runs")
     p.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")

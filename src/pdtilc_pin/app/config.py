@@ -11,7 +11,8 @@ the key's path (``run.trials``) and what is allowed. Example::
     trials = 5
     duration = 10.0                   # [s]
 
-See ``src/pdtilc_pin/app/configs/paper.toml`` for every key.
+Relative paths (``robot.source``, ``output.dir``) are resolved against the config file's
+folder. See ``src/pdtilc_pin/app/configs/paper.toml`` for every key.
 """
 
 from __future__ import annotations
@@ -194,7 +195,7 @@ class ExperimentConfig:
         return self.robot
 
     def output_dir(self) -> Path:
-        """Where results go: ``[output] dir`` or ``results/<robot name>``."""
+        """Where results go: ``[output] dir`` (relative to the config file) or ``results/<robot name>``."""
         return Path(self.out) if self.out else Path("results") / Path(self.robot).stem
 
     def with_overrides(self, **changes: Any) -> ExperimentConfig:
@@ -290,7 +291,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         disturbance_amplitude=dist.floats("amplitude"),
         disturbance_omega=dist.floats("omega"),
         disturbance_offset=dist.floats("offset"),
-        out=out.string("dir", None),
+        out=_relative_to(out.string("dir", None), source_file),
         html=out.boolean("html", False),
         source_file=source_file,
     )
@@ -317,6 +318,13 @@ def _check_consistency(c: ExperimentConfig) -> None:
     steps = c.duration / c.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ConfigError(f"run.duration = {c.duration!r} s must be a whole number of run.dt = {c.dt!r} s steps")
+
+
+def _relative_to(path: str | None, source_file: str | None) -> str | None:
+    """A relative path of a config file, resolved against the file's folder (as robot.source is)."""
+    if path is None or source_file is None or Path(path).is_absolute():
+        return path
+    return str(Path(source_file).parent / path)
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

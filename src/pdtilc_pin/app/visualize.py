@@ -481,18 +481,32 @@ def robot_for_result(result: ILCResult) -> Robot:
 
 
 def load_results(folder: str | Path) -> dict[str, ILCResult]:
-    """Saved results in a folder: the folder itself, or its sub-folders (``case1``, ``run``, ...)."""
+    """Saved results in a folder: the folder itself, or any folder below it.
+
+    ``pdtilc paper`` writes ``case1/``, ``case2/``; ``pdtilc run`` writes ``<dir>/run/``, so
+    ``results/`` holds ``results/<robot>/run/``: every folder with a ``metrics.json`` below
+    ``folder`` is found. Runs saved after a divergence (``*_partial``) are shown only when
+    nothing else is there. All runs must be of one robot (one scene shows one arm).
+    """
     folder = Path(folder)
     if (folder / "metrics.json").is_file():
         return {folder.name: ILCResult.load(folder)}
-    found = (
-        {sub.name: ILCResult.load(sub) for sub in sorted(folder.iterdir()) if (sub / "metrics.json").is_file()}
-        if folder.is_dir()
-        else {}
-    )
-    if not found:
-        raise ResultFormatError(f"no saved result in {str(folder)!r}: expected metrics.json there or in a sub-folder")
-    return {(_pretty(name)): result for name, result in found.items()}
+    subs = sorted(m.parent for m in folder.rglob("metrics.json")) if folder.is_dir() else []
+    if not subs:
+        raise ResultFormatError(f"no saved result in {str(folder)!r}: expected metrics.json there or in a folder below")
+    complete = [s for s in subs if not s.name.endswith("_partial")]
+    subs = complete or subs
+    found = {_pretty(sub.relative_to(folder).as_posix()): ILCResult.load(sub) for sub in subs}
+    robots: dict[str, list[str]] = {}
+    for name, result in found.items():
+        robots.setdefault(str(result.meta.get("robot")), []).append(name)
+    if len(robots) > 1:
+        listing = "; ".join(f"{robot}: {', '.join(names)}" for robot, names in robots.items())
+        raise ResultFormatError(
+            f"{str(folder)!r} holds runs of {len(robots)} robots ({listing}); "
+            "one scene shows one arm: give one of those folders"
+        )
+    return found
 
 
 def _pretty(name: str) -> str:
