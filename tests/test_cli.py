@@ -63,7 +63,7 @@ def test_paper_prints_the_table(capsys, tmp_path):
         == 0
     )
     out = capsys.readouterr().out
-    assert "Case 1 (λ = 0.5, T = 9 s)" in out and "mean|e| j1 [rad]" in out
+    assert "Case 1 (λ = 0.5, T = 9 s)" in out and "mean|e| after Ts j1 [rad]" in out
     assert not (tmp_path / "case2").exists()
 
 

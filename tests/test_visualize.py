@@ -12,9 +12,11 @@ import umsgpack
 
 import pdtilc_pin as p
 from pdtilc_pin.app.visualize import (
+    FIELD_OF_VIEW_DEG,
     TrialScene,
     build_animation,
     export_html,
+    frame_view,
     gauge_fraction,
     load_results,
     play_trials,
@@ -247,3 +249,90 @@ def test_view_refuses_runs_of_several_robots(tmp_path, short_run):
     doc_path.write_text(json.dumps(doc))
     with pytest.raises(p.ResultFormatError, match=r"runs of 2 robots \(two_link: Case 1; ur5: ur5/run\)"):
         load_results(tmp_path)
+
+
+def _in_view(view, points, aspect=1.4):
+    rel = np.asarray(points) - view.target[:, None]
+    across, upward = view.right @ rel, view.up @ rel
+    depth = view.distance - view.toward @ rel
+    half = np.tan(np.radians(FIELD_OF_VIEW_DEG) / 2)
+    return np.all(np.abs(upward) <= half * depth) and np.all(np.abs(across) <= half * aspect * depth)
+
+
+def test_camera_faces_the_plane_of_motion():
+    rng = np.random.default_rng(0)
+    # A path in the x–z plane (the paper's arm): the camera looks along −y, a little from above.
+    pts = np.vstack([rng.uniform(-1, 1, 200), np.zeros(200), rng.uniform(-0.5, 1.5, 200)])
+    view = frame_view(pts)
+    np.testing.assert_allclose(view.toward, np.array([0.0, -1.0, 0.2]) / np.hypot(1.0, 0.2), atol=1e-9)
+    np.testing.assert_allclose(view.rotation() @ view.rotation().T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(view.rotation()) == pytest.approx(1.0)
+    assert _in_view(view, pts)
+    # A tilted plane: the view direction is its normal (projected to the horizontal), whatever the tilt.
+    normal = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    a, b = np.array([1.0, -1.0, 0.0]) / np.sqrt(2), np.array([0.0, 0.0, 1.0])
+    pts = (
+        np.outer(a, rng.uniform(-1, 1, 300))
+        + np.outer(b, rng.uniform(-1, 1, 300))
+        + 0.01 * np.outer(normal, rng.standard_normal(300))
+    )
+    view = frame_view(pts + np.array([[2.0], [0.0], [1.0]]))
+    assert abs(view.toward @ normal) > 0.97 and _in_view(view, pts + np.array([[2.0], [0.0], [1.0]]))
+    # Motion in a horizontal plane: an oblique view from above, still framing every point.
+    flat = np.vstack([rng.uniform(-1, 1, 200), rng.uniform(-1, 1, 200), np.full(200, 0.4)])
+    view = frame_view(flat)
+    assert view.toward[2] == pytest.approx(np.sin(np.radians(55.0))) and _in_view(view, flat)
+
+
+def test_label_and_gauge_face_the_camera_and_sit_in_view(short_run):
+    viewer = FakeViewer()
+    robot = p.load_robot("two_link")
+    scene = TrialScene(robot, viewer)
+    from pdtilc_pin.app.visualize import _draw_static, _paths, scene_view
+
+    segments = timeline({"run": short_run}, None, fps=20.0, speed=1.0)
+    paths = _paths(scene, segments)
+    view = scene_view(scene, segments, paths)
+    scene.load()
+    scene.place(view)
+    _draw_static(scene, segments, paths, view)
+    for node in ("pdtilc/labels/0", "pdtilc/gauge"):
+        pose = viewer.transforms[node][-1]
+        np.testing.assert_allclose(pose[:3, 1], -view.toward, atol=1e-12)  # the text face looks at the camera
+        assert _in_view(view, pose[:3, 3:4])
+    # The scene is moved so that the view's target is at meshcat's orbit centre, the world origin.
+    np.testing.assert_allclose(viewer.transforms["pdtilc"][-1][:3, 3], -view.target, atol=1e-12)
+    assert _in_view(view, np.hstack(paths))
+
+
+def test_only_the_current_and_the_faded_previous_path_are_shown(short_run):
+    viewer = FakeViewer()
+    scene = TrialScene(p.load_robot("two_link"), viewer)
+    segments = timeline({"run": short_run}, None, fps=10.0, speed=1.0)
+    animation = build_animation(scene, segments, fps=10.0)
+    starts = np.cumsum([0] + [len(s.samples) for s in segments])
+
+    def shown(node, frame):
+        track = animation.clips[f"pdtilc/{node}"].tracks["visible"]
+        return [v for f, v in zip(track.frames, track.values) if f <= frame][-1]
+
+    for idx in range(len(segments)):
+        frame = int(starts[idx]) + 1  # inside segment idx
+        current = [k for k in range(len(segments)) if shown(f"paths/{k}/current", frame)]
+        previous = [k for k in range(len(segments)) if shown(f"paths/{k}/previous", frame)]
+        assert current == [idx] and previous == ([idx - 1] if idx else [])
+
+
+def test_html_animation_is_packed_as_float32_arrays(short_run, tmp_path):
+    html = export_html({"run": short_run}, tmp_path / "t.html", speed=1.0).read_text()
+    anim = [c for c in _decoded_commands(html) if c["type"] == "set_animation"][0]
+    clip = next(a["clip"] for a in anim["animations"] if a["path"] == "/meshcat/pdtilc/robot/j2")
+    track = next(t for t in clip["tracks"] if t["name"] == ".position")
+    assert "keys" not in track and track["times"].type == 0x17 and track["values"].type == 0x17
+    times = np.frombuffer(track["times"].data, dtype=np.float32)
+    values = np.frombuffer(track["values"].data, dtype=np.float32).reshape(-1, 3)
+    segments = timeline({"run": short_run}, None, fps=20.0, speed=1.0)
+    expected = build_animation(TrialScene(p.load_robot("two_link"), FakeViewer()), segments, 20.0)
+    ref = expected.clips["pdtilc/robot/j2"].tracks["position"]
+    np.testing.assert_array_equal(times, np.asarray(ref.frames, dtype=np.float32))
+    np.testing.assert_allclose(values, np.asarray(ref.values), atol=1e-6)

@@ -110,7 +110,14 @@ def _paper(args: argparse.Namespace) -> int:
         sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
     sections.append(("Torque against gravity", _gravity_note(setup)))
     sections.append(("Choices made where the paper is ambiguous", _ambiguities(args)))
-    figures = write_figures(out, runs, mae_threshold=PAPER_MAE_CLAIM, torque_limits=PAPER_TORQUE_CLAIM)
+    figures = write_figures(
+        out,
+        runs,
+        mae_threshold=PAPER_MAE_CLAIM,
+        torque_limits=PAPER_TORQUE_CLAIM,
+        mae_threshold_label=f"paper's claim {PAPER_MAE_CLAIM:g} rad",
+        torque_limits_label="paper's claim",
+    )
     if args.html:
         from .visualize import export_html
 

@@ -19,7 +19,7 @@ from ..robot import Robot, load_robot
 from ..surface import PredefinedTimeSurface
 from .config import ExperimentConfig
 from .plots import write_figures
-from .report import console_table, write_report
+from .report import console_table, settling_verdict, write_report
 
 __all__ = ["Experiment", "build_experiment", "run_experiment", "write_outputs"]
 
@@ -67,7 +67,8 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         reference = SinusoidReference(**{k: (v if v is not None else getattr(base, k)) for k, v in parts.items()})
         derived = [k for k, v in parts.items() if v is None]
         if derived:
-            notes.append(f"reference: {', '.join(derived)} derived from the joint limits: {reference.to_dict()}")
+            shown = ", ".join(f"{k} = [{', '.join(f'{x:.4g}' for x in v)}]" for k, v in reference.to_dict().items())
+            notes.append(f"reference: {', '.join(derived)} derived from the joint limits: {shown}")
     if reference.n != n:
         raise ConfigError(f"the reference has {reference.n} joints; the robot has {n}")
 
@@ -104,7 +105,9 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     else:
         law = default_gains(robot, _visited_configurations(reference, x0, c.duration), margin=c.margin, rate=c.rate)
         notes.append(
-            f"gains derived from M(q) (margin {c.margin:g}, rate {c.rate:g} 1/s): "
+            f"gains derived from M(q) (margin {c.margin:g}: every eigenvalue of M⁻¹·H2 ≥ 2·margin = "
+            f"{2 * c.margin:g} at the sampled configurations, so ρ ≤ 1/{2 * c.margin - 1:g} = "
+            f"{1 / (2 * c.margin - 1):.4f} there; rate {c.rate:g} 1/s): "
             f"H2 = diag({', '.join(f'{x:.4g}' for x in np.diag(law.H2))}), H1 = {c.rate:g}·H2"
         )
 
@@ -174,6 +177,7 @@ def write_outputs(exp: Experiment, result: ILCResult, out: Path, *, html: bool =
             f"max ρ((I − M⁻¹·H2)⁻¹) over every sample of every trial: {rho:.4f} "
             f"({'< 1: Theorem 3 holds' if rho < 1 else '≥ 1: Theorem 3 does NOT hold'}).",
         ),
+        ("Settling against the predefined time", settling_verdict(result)),
     ]
     if html:
         from .visualize import export_html
@@ -199,5 +203,6 @@ def summary(exp: Experiment, result: ILCResult) -> str:
         console_table(result),
         "",
         f"max ρ((I − M⁻¹·H2)⁻¹) = {float(np.max(result.rho_max)):.4f} (Theorem 3 needs < 1)",
+        "settling before Ts: " + settling_verdict(result).replace("**", ""),
     ]
     return "\n".join(lines)

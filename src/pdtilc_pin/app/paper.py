@@ -166,7 +166,7 @@ def evaluate_claims(case1: ILCResult | None, case2: ILCResult | None) -> list[Cl
         claims.append(
             Claim(
                 f"{label}: Theorem 3's condition ρ((I − B·H2)⁻¹) < 1",
-                "max of ρ along every trial",
+                "max of ρ along every trial, B = M⁻¹(q(t)) the inverse mass matrix",
                 f"{float(np.max(result.rho_max)):.4f}",
                 bool(np.max(result.rho_max) < 1.0),
             )

@@ -77,28 +77,57 @@ def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: s
     return path
 
 
-def plot_mae(results: Mapping[str, ILCResult], path: Path, threshold: float | None = None) -> Path:
-    """Mean |e| after Ts against trial, log scale, per joint and run (paper Figs. 8, 11)."""
+def plot_mae(
+    results: Mapping[str, ILCResult],
+    path: Path,
+    threshold: float | None = None,
+    threshold_label: str | None = None,
+) -> Path:
+    """Mean |e| after Ts against trial, log scale, per joint and run (paper Figs. 8, 11).
+
+    Runs are told apart by colour, line style and filled/hollow markers, and drawn a little
+    apart along the trial axis, so that a run lying on another (Case 1 and Case 2 often do)
+    stays visible; the title says when two runs coincide.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.2))
     markers = "os^vD<>ph"
-    for c, (label, result) in enumerate(results.items()):
+    runs = list(results.items())
+    width = 0.08 * (len(runs) - 1)
+    for c, (label, result) in enumerate(runs):
         mae = result.mae_after_ts
-        k = np.arange(1, len(result) + 1)
+        shift = -width / 2 + 0.08 * c if len(runs) > 1 else 0.0
+        k = np.arange(1, len(result) + 1) + shift
         for j in range(mae.shape[1]):
             ax.semilogy(
                 k,
                 mae[:, j],
                 marker=markers[j % len(markers)],
                 color=f"C{c}",
-                ls=["-", "--", ":", "-."][j % 4],
+                ls=["-", "--", ":", "-."][c % 4],
+                lw=1.6 if c == 0 else 1.0,
+                ms=7 if c == 0 else 5,
+                mfc=f"C{c}" if c == 0 else "none",
+                alpha=0.9,
                 label=f"{label}: {_joint_label(result, j)}",
             )
+    same = []
+    for i, (a, ra) in enumerate(runs):
+        for b, rb in runs[i + 1 :]:
+            if ra.mae_after_ts.shape != rb.mae_after_ts.shape:
+                continue
+            close = np.all(np.isclose(ra.mae_after_ts, rb.mae_after_ts, rtol=0.05, atol=0.0), axis=1)
+            start = next((k for k in range(len(close)) if close[k:].all()), None)
+            if start is not None and len(close) - start >= 2:
+                same.append(f"{a} and {b} coincide" + (f" from trial {start + 1} on" if start else ""))
     if threshold is not None:
-        ax.axhline(threshold, color="r", lw=0.8, ls=":", label=f"paper's claim ({threshold:g} rad)")
+        ax.axhline(threshold, color="r", lw=0.8, ls=":", label=threshold_label or f"threshold ({threshold:g} rad)")
     ax.set_xlabel("trial k")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("mean |e| over [Ts, T] [rad]")
-    ax.set_title("Iterative convergence of the mean absolute error after Ts")
+    title = "Iterative convergence of the mean absolute error after Ts"
+    if same:
+        title += f"\n{'; '.join(same)} (within 5 %): drawn slightly apart along k"
+    ax.set_title(title, fontsize=10 if same else None)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
@@ -107,21 +136,39 @@ def plot_mae(results: Mapping[str, ILCResult], path: Path, threshold: float | No
     return path
 
 
-def plot_control(result: ILCResult, k: int, path: Path, title: str, limits: Sequence[float] | None = None) -> Path:
-    """Applied torque at trial k (paper Fig. 9), with optional claimed bounds per joint."""
+CONTROL_ZOOM_S = 0.5
+"""The control figure's y axis fits |u| after this time [s]; the first instants' spike may leave it."""
+
+
+def plot_control(
+    result: ILCResult,
+    k: int,
+    path: Path,
+    title: str,
+    limits: Sequence[float] | None = None,
+    limits_label: str = "limit",
+) -> Path:
+    """Applied torque at trial k (paper Fig. 9), with optional bounds ±limits[j] per joint (in the legend)."""
     trial = result.trials[k - 1]
     fig, ax = plt.subplots(figsize=(7, 4.2))
     sl = _thin(len(trial.t))
     for j in range(trial.u.shape[1]):
         ax.plot(trial.t[sl], trial.u[sl, j], lw=1.0, label=f"u{j + 1} ({_joint_label(result, j)})")
         if limits is not None and j < len(limits):
-            ax.axhline(limits[j], color=f"C{j}", lw=0.7, ls=":")
-            ax.axhline(-limits[j], color=f"C{j}", lw=0.7, ls=":")
-    peak = np.abs(trial.u[trial.t >= 0.5]).max() if np.any(trial.t >= 0.5) else np.abs(trial.u).max()
+            ax.axhline(limits[j], color=f"C{j}", lw=0.9, ls=":", label=f"±{limits[j]:g} N·m: {limits_label}, u{j + 1}")
+            ax.axhline(-limits[j], color=f"C{j}", lw=0.9, ls=":")
+    late = trial.t >= CONTROL_ZOOM_S
+    peak = np.abs(trial.u[late]).max() if np.any(late) else np.abs(trial.u).max()
     ax.set_ylim(-1.15 * peak, 1.15 * peak)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("u [N·m]")
-    ax.set_title(title + " (axis clipped to t ≥ 0.5 s peak)")
+    subtitle = ""
+    early = float(np.abs(trial.u).max())
+    if early > 1.15 * peak:
+        subtitle = (
+            f"\ny axis fitted to t ≥ {CONTROL_ZOOM_S:g} s; before that |u| peaks at {early:.0f} N·m, off the chart"
+        )
+    ax.set_title(title + subtitle, fontsize=10 if subtitle else None)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -158,8 +205,14 @@ def write_figures(
     *,
     mae_threshold: float | None = None,
     torque_limits: Sequence[float] | None = None,
+    mae_threshold_label: str | None = None,
+    torque_limits_label: str = "limit",
 ) -> list[Path]:
-    """The standard figure set for a run (one entry in ``results`` per case)."""
+    """The standard figure set for a run (one entry in ``results`` per case).
+
+    The labels name what the threshold and the limits are (e.g. "paper's claim"); without
+    them the lines are labelled neutrally ("threshold", "limit").
+    """
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for label, result in results.items():
@@ -177,8 +230,9 @@ def write_figures(
                 out / f"{slug}_control_trial{k_last}.png",
                 f"{label}: control input at trial {k_last}",
                 torque_limits,
+                torque_limits_label,
             )
         )
         paths.append(plot_settling(result, out / f"{slug}_settling.png", f"{label}: settling time vs bound"))
-    paths.append(plot_mae(results, out / "mae_vs_trial.png", mae_threshold))
+    paths.append(plot_mae(results, out / "mae_vs_trial.png", mae_threshold, mae_threshold_label))
     return paths

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..results import ILCResult
 
-__all__ = ["Claim", "console_table", "markdown_table", "write_report"]
+__all__ = ["Claim", "console_table", "definitions", "format_gain", "markdown_table", "settling_verdict", "write_report"]
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ def _fmt(x: float) -> str:
 def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
     n = result.mae_after_ts.shape[1]
     head = ["trial"]
-    head += [f"mean|e| j{j + 1} [rad]" for j in range(n)]
+    head += [f"mean|e| after Ts j{j + 1} [rad]" for j in range(n)]
     head += ["max|e| after Ts [rad]", "settling [s] (bound)", "peak |u| after transient [N·m]", "max ρ"]
     rows = []
     for k, m in enumerate(result.metrics, start=1):
@@ -101,8 +101,51 @@ def _setup_lines(result: ILCResult) -> list[str]:
         f"- disturbance: {meta.get('disturbance') or 'none'}",
     ]
     if "H1" in law:
-        lines.append(f"- gains: H1 = {law['H1']}, H2 = {law['H2']}")
+        lines.append(f"- gains: H1 = {format_gain(law['H1'])}, H2 = {format_gain(law['H2'])}")
     return lines
+
+
+def format_gain(matrix: object, digits: int = 4) -> str:
+    """A gain matrix to ``digits`` significant digits: ``diag(…)`` when it is diagonal."""
+    arr = np.atleast_2d(np.asarray(matrix, dtype=float))
+    if arr.shape[0] == arr.shape[1] and np.count_nonzero(arr - np.diag(np.diag(arr))) == 0:
+        return "diag(" + ", ".join(f"{x:.{digits}g}" for x in np.diag(arr)) + ")"
+    return "[" + ", ".join("[" + ", ".join(f"{x:.{digits}g}" for x in row) + "]" for row in arr) + "]"
+
+
+def definitions(result: ILCResult) -> str:
+    """What the columns and ρ mean, stated once per report (Markdown bullet list)."""
+    m = result.metrics[0]
+    return "\n".join(
+        [
+            "- **after Ts**: over the samples t ∈ [Ts, T], Ts the predefined time of the surface.",
+            f"- **settling**: the first time after which |e| ≤ {m.settle_tol:g} rad for the rest of the trial "
+            '("never" if the trial ends above it), per joint; in brackets the bound '
+            "t_s(e(0)) = (2·Ts/π)·arctan(√(b/a)·|e(0)|^λ) of Theorem 2 for that trial's e(0).",
+            f"- **after transient**: over t ∈ [{m.transient_s:g} s, T]; the first {m.transient_s:g} s are left out.",
+            "- **ρ**: ρ((I − B·H2)⁻¹) with B = M⁻¹(q(t)), the inverse mass matrix along the trial "
+            "(the input matrix of the plant q̈ = M⁻¹·(u + d − h)); Theorem 3 needs ρ < 1 at every sample.",
+        ]
+    )
+
+
+def settling_verdict(result: ILCResult) -> str:
+    """Measured settling against Ts: from trial 2 on (trial 1 has no learnt memory), or trial 1 if alone."""
+    ts = result.surface.Ts
+    first = 2 if len(result) >= 2 else 1
+    settle = result.settling_time[first - 1 :]
+    late = [
+        (first + k, j + 1, float(settle[k, j]))
+        for k in range(settle.shape[0])
+        for j in range(settle.shape[1])
+        if not settle[k, j] <= ts
+    ]
+    scope = f"trials {first}–{len(result)}" if len(result) > first else f"trial {first}"
+    if not late:
+        return f"**met**: in {scope} every joint settles before Ts = {ts:g} s (latest {float(np.max(settle)):.2f} s)."
+    shown = ", ".join(f"trial {k} joint {j} {_fmt(x)}{' s' if math.isfinite(x) else ''}" for k, j, x in late[:5])
+    more = f" and {len(late) - 5} more" if len(late) > 5 else ""
+    return f"**NOT met**: in {scope}, {len(late)} trial-joints settle after Ts = {ts:g} s or never: {shown}{more}."
 
 
 def write_report(
@@ -116,6 +159,9 @@ def write_report(
 ) -> Path:
     """Write REPORT.md: setup, per-trial tables, claims, extra sections, figures."""
     lines = [f"# {title}", ""]
+    first = next(iter(results.values()), None)
+    if first is not None and len(first) > 0:
+        lines += ["Definitions used in the tables below:", "", definitions(first), ""]
     for label, result in results.items():
         lines += [f"## {label}", "", *_setup_lines(result), "", markdown_table(result), ""]
         last = result.mae_after_ts[-1]

@@ -4,10 +4,14 @@ The scene under ``/meshcat/pdtilc``:
 
 - ``robot``: the arm following its trial (its URDF visuals, meshes resolved);
 - ``ghost``: a translucent copy on the reference q_d(t) = q(t) − e(t);
-- ``paths``: the end-effector path of every trial, one colour per trial;
+- ``paths``: the end-effector path of each trial, one colour per trial, shown while
+  that trial plays, and faded (grey) while the next one plays;
 - ``labels``: one text panel per trial (case, trial number, mean |e| after Ts),
   visible while that trial plays;
 - ``gauge``: a bar whose height is log10 of the current max |e| (1e-7 … 1 rad).
+
+The camera looks at the plane the end effector moves in (the principal plane of its
+paths, :func:`frame_view`), and the label and the gauge face the camera.
 
 Every function takes the viewer as an argument (anything with meshcat's
 ``Visualizer`` interface: ``viewer[path].set_object / set_transform / set_property``
@@ -43,6 +47,7 @@ __all__ = [
     "TrialScene",
     "build_animation",
     "export_html",
+    "frame_view",
     "load_results",
     "play_trials",
     "robot_for_result",
@@ -110,7 +115,7 @@ def _text_png(lines: Sequence[str], width: int = 1024, height: int = 128) -> byt
     """Dark text on a light panel, the font sized so that the longest line fits."""
     from PIL import Image, ImageDraw, ImageFont
 
-    image = Image.new("RGBA", (width, height), (255, 255, 255, 225))
+    image = Image.new("L", (width, height), 248)  # grayscale: a quarter of RGBA's bytes
     draw = ImageDraw.Draw(image)
 
     def font_of(size: int) -> Any:
@@ -125,18 +130,106 @@ def _text_png(lines: Sequence[str], width: int = 1024, height: int = 128) -> byt
     font = font_of(size)
     top = (height - 1.15 * size * len(lines)) / 2
     for i, line in enumerate(lines):
-        draw.text((12, top + i * size * 1.15), line, fill=(20, 20, 20, 255), font=font)
+        draw.text((12, top + i * size * 1.15), line, fill=20, font=font)
     buffer = io.BytesIO()
-    image.save(buffer, format="PNG")
+    image.save(buffer, format="PNG", optimize=True)
     return buffer.getvalue()
 
 
-def _text_panel(lines: Sequence[str], width_m: float) -> tuple[mg.Box, mg.Material]:
-    png = _text_png(lines)
+def _text_panel(lines: Sequence[str], width_m: float, aspect: int = 8) -> tuple[mg.Box, mg.Material]:
+    """A thin box [width_m × width_m/aspect] in its x–z plane, the text on its −y face."""
+    png = _text_png(lines, width=128 * aspect, height=128)
     texture = mg.ImageTexture(image=mg.PngImage(png))
     # Opaque: a transparent panel shows its mirrored back face through the front.
     material = mg.MeshBasicMaterial(map=texture)
-    return mg.Box([width_m, 0.002, width_m * 128 / 1024]), material
+    return mg.Box([width_m, 0.001 * width_m, width_m / aspect]), material
+
+
+FIELD_OF_VIEW_DEG = 75.0  # meshcat's perspective camera (vertical)
+ASPECT = 1.4  # width / height assumed of the browser pane when framing
+GAUGE_LEFT_U = 5.2  # room left of the motion for the gauge and its captions [text units]
+LABEL_TOP_U = 4.0  # room above the motion for the gauge caption and the label [text units]
+LABEL_WIDTH_U = 12.0  # width of the trial label [text units]; its height is 1/8 of that
+
+
+@dataclass(frozen=True)
+class View:
+    """Where the camera looks from, and the layout of label and gauge in the image plane.
+
+    ``right``, ``up`` and ``toward`` (from the target to the camera) are orthonormal, world
+    frame; lengths are in metres in the plane through ``target`` facing the camera.
+    """
+
+    target: np.ndarray
+    right: np.ndarray
+    up: np.ndarray
+    toward: np.ndarray
+    distance: float
+    content: tuple[float, float, float, float]  # (left, right, bottom, top) of the arm's motion
+    unit: float  # [m] the size of text panels
+
+    def rotation(self) -> np.ndarray:
+        """A frame with x = right, −y = toward the camera, z = up (panels face the camera)."""
+        return np.column_stack([self.right, -self.toward, self.up])
+
+    def pose(self, across: float, upward: float) -> np.ndarray:
+        """Homogeneous pose of a camera-facing item at (across, upward) [m] from the target."""
+        out = np.eye(4)
+        out[:3, :3] = self.rotation()
+        out[:3, 3] = self.target + across * self.right + upward * self.up
+        return out
+
+
+def frame_view(points: np.ndarray, *, fov_deg: float = FIELD_OF_VIEW_DEG, aspect: float = ASPECT) -> View:
+    """A camera that frames ``points`` (3 × N, world [m]) from the normal of their principal plane.
+
+    The normal is the direction of least spread of the points (PCA); the camera looks along it,
+    from the side of −y for a plane that contains z (the paper's arm moves in x–z), a little from
+    above, and from above at 55° elevation when the motion is nearly horizontal. The view leaves
+    room for the gauge on the left and the label on top.
+    """
+    pts = np.asarray(points, dtype=float).reshape(3, -1)
+    centre = pts.mean(axis=1)
+    spread, axes = np.linalg.eigh(np.cov(pts - centre[:, None]) if pts.shape[1] > 1 else np.zeros((3, 3)))
+    normal = axes[:, 0] if spread[-1] > 1e-12 else np.array([0.0, -1.0, 0.0])
+    z = np.array([0.0, 0.0, 1.0])
+    if abs(normal[2]) > 0.8:  # moving in a horizontal plane: an oblique view from above
+        flat = np.array([0.0, -1.0, 0.0])
+        toward = np.cos(np.radians(55.0)) * flat + np.sin(np.radians(55.0)) * z
+    else:
+        normal = normal - normal[2] * z  # look horizontally at a vertical-ish plane ...
+        normal /= np.linalg.norm(normal)
+        if normal @ np.array([0.0, -1.0, 0.0]) < -1e-9 or (
+            abs(normal[1]) <= 1e-9 and normal[0] < 0
+        ):  # ... from the −y side
+            normal = -normal
+        toward = normal + 0.2 * z  # ... and a little from above
+    toward = toward / np.linalg.norm(toward)
+    up = z - (z @ toward) * toward
+    up /= np.linalg.norm(up)
+    right = np.cross(up, toward)
+    across, upward = right @ (pts - centre[:, None]), up @ (pts - centre[:, None])
+    left, rightmost, bottom, top = across.min(), across.max(), upward.min(), upward.max()
+    size = max(rightmost - left, top - bottom, 0.2)
+    unit = 0.07 * size
+    # The gauge and its captions take the left, the label the top (see TrialScene.place, _draw_static).
+    right_edge = max(rightmost, left - GAUGE_LEFT_U * unit + (LABEL_WIDTH_U + 1.0) * unit)
+    box = (left - GAUGE_LEFT_U * unit, right_edge, bottom - 0.5 * unit, top + LABEL_TOP_U * unit)
+    half_w, half_h = 0.5 * (box[1] - box[0]), 0.5 * (box[3] - box[2])
+    mid_x, mid_y = 0.5 * (box[0] + box[1]), 0.5 * (box[2] + box[3])
+    target = centre + mid_x * right + mid_y * up
+    # Far enough that the box (in the target's plane) and every point (nearer or farther) are in the frustum.
+    tan_v = math.tan(math.radians(fov_deg) / 2.0)
+    rel = pts - target[:, None]
+    depth = toward @ rel
+    needed = [half_h / tan_v, half_w / (aspect * tan_v)]
+    needed += [
+        float(np.max(depth + np.abs(up @ rel) / tan_v)),
+        float(np.max(depth + np.abs(right @ rel) / (aspect * tan_v))),
+    ]
+    distance = 1.08 * max(needed)
+    content = (float(left - mid_x), float(rightmost - mid_x), float(bottom - mid_y), float(top - mid_y))
+    return View(target, right, up, toward, float(distance), content, float(unit))
 
 
 class TrialScene:
@@ -190,15 +283,52 @@ class TrialScene:
         bar["shape"].set_object(mg.Box([0.03 * r, 0.03 * r, r]), mg.MeshBasicMaterial(color=0xD62728))
         bar["shape"].set_transform(_translation([0.0, 0.0, 0.5 * r]))
         lo, hi = GAUGE_DECADES
-        panel, material = _text_panel(["max |e|, log scale:", f"top 1e{hi:.0f} rad, bottom 1e{lo:.0f} rad"], 0.9 * r)
+        panel, material = _text_panel(["max |e|", "log scale"], 0.3 * r, aspect=2)
         gauge["legend"].set_object(panel, material)
-        gauge["legend"].set_transform(_translation([0.0, 0.0, 1.1 * r]))
+        gauge["legend"].set_transform(_translation([0.0, 0.0, 1.12 * r]))
+        for name, text, height in (("top", f"{10**hi:g} rad", 1.0), ("bottom", f"1e{lo:.0f} rad", 0.0)):
+            panel, material = _text_panel([text], 0.24 * r, aspect=4)
+            gauge[f"tick_{name}"].set_object(panel, material)
+            gauge[f"tick_{name}"].set_transform(_translation([-0.16 * r, 0.0, height * r]))
         self.viewer["/Background"].set_property("top_color", [0.95, 0.95, 0.97])
         self.viewer["/Background"].set_property("bottom_color", [0.75, 0.78, 0.82])
         # Look at the arm from −y (the paper's arm moves in the x–z plane); meshcat's camera
         # position is given in its y-up frame: (x, z, −y).
         self.viewer["/Cameras/default"].set_transform(_translation([0.3 * r, 0.0, 0.3 * r]))
         self.viewer["/Cameras/default/rotated/<object>"].set_property("position", [0.5 * r, 0.6 * r, 2.1 * r])
+
+    def place(self, view: View) -> None:
+        """Point the camera as ``view`` says; the gauge left of the motion, as tall as it, facing the camera."""
+        left, _, bottom, top = view.content
+        u = view.unit
+        height = max(top - bottom, 4.0 * u)
+        gauge = self.viewer[f"{self.root}/gauge"]
+        gauge.set_transform(view.pose(left - 1.5 * u, bottom))
+        gauge["frame"].set_object(
+            mg.Box([0.5 * u, 0.5 * u, height]), mg.MeshBasicMaterial(color=0xCCCCCC, opacity=0.35, transparent=True)
+        )
+        gauge["frame"].set_transform(_translation([0.0, 0.0, 0.5 * height]))
+        gauge["bar"]["shape"].set_object(mg.Box([0.4 * u, 0.4 * u, height]), mg.MeshBasicMaterial(color=0xD62728))
+        gauge["bar"]["shape"].set_transform(_translation([0.0, 0.0, 0.5 * height]))
+        lo, hi = GAUGE_DECADES
+        for name, text, z in (("top", f"{10**hi:g} rad", height), ("bottom", f"1e{lo:.0f} rad", 0.0)):
+            panel, material = _text_panel([text], 3.0 * u, aspect=4)
+            gauge[f"tick_{name}"].set_object(panel, material)
+            gauge[f"tick_{name}"].set_transform(_translation([-2.0 * u, 0.0, z]))
+        panel, material = _text_panel(["max |e|", "log scale"], 3.0 * u, aspect=2)
+        gauge["legend"].set_object(panel, material)
+        gauge["legend"].set_transform(_translation([-1.0 * u, 0.0, height + 1.4 * u]))
+        # meshcat's orbit controls look at the world origin whatever the camera's parent frame: move the
+        # scene so that the view's target sits there, and put the camera along the view's normal.
+        self.viewer[self.root].set_transform(_translation([float(x) for x in -view.target]))
+        for helper in ("/Grid", "/Axes"):  # the ground grid and world axes would cut through the moved scene
+            self.viewer[helper].set_property("visible", False)
+        offset = view.toward * view.distance
+        self.viewer["/Cameras/default"].set_transform(np.eye(4))
+        # meshcat's camera position is given in its y-up frame: (x, z, −y).
+        self.viewer["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(offset[0]), float(offset[2]), float(-offset[1])]
+        )
 
     def joint_transforms(self, q: np.ndarray) -> list[np.ndarray]:
         """OMi for every joint i (0 = universe) at configuration q, from Pinocchio's FK."""
@@ -292,19 +422,46 @@ def timeline(results: Mapping[str, ILCResult], trials: Sequence[int] | None, fps
     return segments
 
 
-def _draw_static(scene: TrialScene, segments: Sequence[Segment]) -> None:
-    """End-effector paths (one colour per trial) and the per-trial labels."""
-    r = scene.reach
-    for idx, seg in enumerate(segments):
-        trial = seg.result.trials[seg.trial - 1]
-        pts = scene.end_effector_path(trial.q[seg.samples])
-        material = mg.LineBasicMaterial(color=_trial_color(idx, len(segments)), linewidth=2)
-        scene.viewer[f"{scene.root}/paths/{idx}"].set_object(mg.Line(mg.PointsGeometry(pts), material))
-        panel, text = _text_panel([seg.label], 1.6 * r)
+def _paths(scene: TrialScene, segments: Sequence[Segment]) -> list[np.ndarray]:
+    """The end-effector path (3 × N [m]) of each segment, at its animation samples."""
+    return [scene.end_effector_path(seg.result.trials[seg.trial - 1].q[seg.samples]) for seg in segments]
+
+
+def scene_view(scene: TrialScene, segments: Sequence[Segment], paths: Sequence[np.ndarray]) -> View:
+    """The view that frames the end-effector paths and the arm along the played trials."""
+    joints = []
+    for seg in segments:
+        q = seg.result.trials[seg.trial - 1].q[seg.samples]
+        for qi in q[:: max(1, len(q) // 40)]:
+            joints += [m[:3, 3] for m in scene.joint_transforms(qi)]
+    return frame_view(np.hstack([*paths, np.array(joints).T]))
+
+
+def _draw_static(scene: TrialScene, segments: Sequence[Segment], paths: Sequence[np.ndarray], view: View) -> None:
+    """End-effector paths (one colour per trial, current and faded previous) and the per-trial labels."""
+    for idx, (seg, pts) in enumerate(zip(segments, paths)):
+        color = _trial_color(idx, len(segments))
+        current = scene.viewer[f"{scene.root}/paths/{idx}/current"]
+        current.set_object(mg.Line(mg.PointsGeometry(pts), mg.LineBasicMaterial(color=color, linewidth=2)))
+        current.set_property("visible", idx == 0)
+        faded = mg.LineBasicMaterial(color=0x777777, linewidth=1, transparent=True, opacity=0.45)
+        previous = scene.viewer[f"{scene.root}/paths/{idx}/previous"]
+        previous.set_object(mg.Line(mg.PointsGeometry(pts), faded))
+        previous.set_property("visible", False)
+        panel, text = _text_panel([seg.label], LABEL_WIDTH_U * view.unit)
         label = scene.viewer[f"{scene.root}/labels/{idx}"]
         label.set_object(panel, text)
-        label.set_transform(_translation([0.3 * r, 0.0, 1.45 * r]))
+        # Centred in the view (the target is the middle of the framed box), above the gauge caption.
+        label.set_transform(view.pose(0.0, view.content[3] + (LABEL_TOP_U - 0.9) * view.unit))
         label.set_property("visible", idx == 0)
+
+
+def _show_segment(scene: TrialScene, count: int, idx: int) -> None:
+    """Live viewer: the label and path of segment idx, the previous path faded, nothing else."""
+    for other in range(count):
+        scene.viewer[f"{scene.root}/labels/{other}"].set_property("visible", other == idx)
+        scene.viewer[f"{scene.root}/paths/{other}/current"].set_property("visible", other == idx)
+        scene.viewer[f"{scene.root}/paths/{other}/previous"].set_property("visible", other == idx - 1)
 
 
 def _clip(frames: list[int], tracks: dict[str, tuple[str, list[Any]]], fps: float) -> mca.AnimationClip:
@@ -347,13 +504,19 @@ def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) 
     animation.clips[_path_of(scene.viewer, f"{scene.root}/gauge/bar")] = _clip(
         frames, {"scale": ("vector3", gauge)}, fps
     )
-    for idx, start in enumerate(starts):
-        end = starts[idx + 1] if idx + 1 < len(starts) else frame
-        keys = sorted({0, start, end})
-        values = [(k >= start and k < end) for k in keys]
-        animation.clips[_path_of(scene.viewer, f"{scene.root}/labels/{idx}")] = _clip(
-            keys, {"visible": ("boolean", values)}, fps
-        )
+    bounds = [*starts, frame]
+    for idx in range(len(starts)):
+        shown = {
+            f"labels/{idx}": (bounds[idx], bounds[idx + 1]),
+            f"paths/{idx}/current": (bounds[idx], bounds[idx + 1]),
+            f"paths/{idx}/previous": (bounds[min(idx + 1, len(starts))], bounds[min(idx + 2, len(starts))]),
+        }
+        for node, (start, end) in shown.items():
+            keys = sorted({0, start, end})
+            values = [bool(start <= k < end) for k in keys]
+            animation.clips[_path_of(scene.viewer, f"{scene.root}/{node}")] = _clip(
+                keys, {"visible": ("boolean", values)}, fps
+            )
     return animation
 
 
@@ -373,8 +536,7 @@ def play_trials(
     """Stream the segments frame by frame to a live viewer; returns the number of frames sent."""
     sent = 0
     for idx, seg in enumerate(segments):
-        for other in range(len(segments)):
-            scene.viewer[f"{scene.root}/labels/{other}"].set_property("visible", other == idx)
+        _show_segment(scene, len(segments), idx)
         trial = seg.result.trials[seg.trial - 1]
         for i in seg.samples:
             start = time.perf_counter()
@@ -386,6 +548,36 @@ def play_trials(
             sent += 1
             sleep(max(0.0, 1.0 / fps - (time.perf_counter() - start)))
     return sent
+
+
+def _compact_animation(data: dict[str, Any]) -> dict[str, Any]:
+    """The same animation with each track's keys as two float32 arrays (times, values).
+
+    three.js' ``AnimationClip.parse`` reads ``times`` and ``values`` when a track has no
+    ``keys``; meshcat's msgpack decoder turns extension 0x17 into a ``Float32Array``. This
+    drops the per-key ``{"time": …, "value": …}`` maps and halves every number.
+    """
+    out = dict(data)
+    animations = []
+    for item in data["animations"]:
+        clip = dict(item["clip"])
+        tracks = []
+        for track in clip["tracks"]:
+            keys = track["keys"]
+            if track["type"] in ("vector3", "quaternion", "number") and keys:
+                times = np.array([k["time"] for k in keys], dtype=np.float32)
+                values = np.array([k["value"] for k in keys], dtype=np.float32).ravel()
+                track = {
+                    "name": track["name"],
+                    "type": track["type"],
+                    "times": umsgpack.Ext(0x17, times.tobytes()),
+                    "values": umsgpack.Ext(0x17, values.tobytes()),
+                }
+            tracks.append(track)
+        clip["tracks"] = tracks
+        animations.append({**item, "clip": clip})
+    out["animations"] = animations
+    return out
 
 
 class SceneRecorder:
@@ -418,7 +610,7 @@ class SceneRecorder:
         elif kind == "set_property":
             node["properties"].append(packed)
         elif kind == "set_animation":
-            node["animation"] = packed
+            node["animation"] = umsgpack.packb(_compact_animation(data))
 
     def static_html(self, title: str = "pdtilc trials") -> str:
         """The recorded scene as a standalone HTML page (viewer JavaScript inlined)."""
@@ -537,8 +729,11 @@ def export_html(
     viewer = meshcat.Visualizer(window=recorder)
     scene = TrialScene(robot, viewer)
     segments = timeline(runs, trials, fps, speed)
+    paths = _paths(scene, segments)
+    view = scene_view(scene, segments, paths)
     scene.load()
-    _draw_static(scene, segments)
+    scene.place(view)
+    _draw_static(scene, segments, paths, view)
     first_trial = segments[0].result.trials[segments[0].trial - 1]
     scene.show(first_trial.q[0], first_trial.q[0] - first_trial.e[0])
     viewer.set_animation(build_animation(scene, segments, fps), play=True, repetitions=1)
@@ -564,8 +759,11 @@ def view_live(
         print_fn(f"Meshcat is serving the trials at {viewer.url()}")
     scene = TrialScene(robot, viewer)
     segments = timeline(results, trials, fps, speed)
+    paths = _paths(scene, segments)
+    view = scene_view(scene, segments, paths)
     scene.load()
-    _draw_static(scene, segments)
+    scene.place(view)
+    _draw_static(scene, segments, paths, view)
 
     def report(seg: Segment, t: float, err: float) -> None:
         print_fn(f"\r{seg.label}  t = {t:6.2f} s  max |e| = {err:.2e} rad")
