@@ -313,14 +313,19 @@ def test_only_the_current_and_the_faded_previous_path_are_shown(short_run):
     starts = np.cumsum([0] + [len(s.samples) for s in segments])
 
     def shown(node, frame):
-        track = animation.clips[f"pdtilc/{node}"].tracks["visible"]
-        return [v for f, v in zip(track.frames, track.values) if f <= frame][-1]
+        track = animation.clips[f"pdtilc/{node}"].tracks["scale"]
+        scale = np.interp(frame, track.frames, [v[0] for v in track.values])
+        return scale > 0.5
 
     for idx in range(len(segments)):
         frame = int(starts[idx]) + 1  # inside segment idx
         current = [k for k in range(len(segments)) if shown(f"paths/{k}/current", frame)]
         previous = [k for k in range(len(segments)) if shown(f"paths/{k}/previous", frame)]
         assert current == [idx] and previous == ([idx - 1] if idx else [])
+    # After the end (meshcat holds the last frame), the last trial's label and path stay shown.
+    end = int(starts[-1]) - 1
+    assert shown(f"labels/{len(segments) - 1}", end) and shown(f"paths/{len(segments) - 1}/current", end)
+    assert not shown("labels/0", end)
 
 
 def test_html_animation_is_packed_as_float32_arrays(short_run, tmp_path):

@@ -379,7 +379,8 @@ def _translation(xyz: Sequence[float]) -> np.ndarray:
 def _trial_color(k: int, total: int) -> int:
     import matplotlib
 
-    rgba = matplotlib.colormaps["viridis"](0.0 if total <= 1 else k / (total - 1))
+    # viridis up to 0.8: its last, light yellow hardly shows on the light background
+    rgba = matplotlib.colormaps["viridis"](0.0 if total <= 1 else 0.8 * k / (total - 1))
     return _rgb_int(rgba)
 
 
@@ -437,23 +438,29 @@ def scene_view(scene: TrialScene, segments: Sequence[Segment], paths: Sequence[n
     return frame_view(np.hstack([*paths, np.array(joints).T]))
 
 
-def _draw_static(scene: TrialScene, segments: Sequence[Segment], paths: Sequence[np.ndarray], view: View) -> None:
-    """End-effector paths (one colour per trial, current and faded previous) and the per-trial labels."""
+def _draw_static(
+    scene: TrialScene, segments: Sequence[Segment], paths: Sequence[np.ndarray], view: View, *, animated: bool = False
+) -> None:
+    """End-effector paths (one colour per trial, current and faded previous) and the per-trial labels.
+
+    Live, their visibility is switched per segment (:func:`_show_segment`); ``animated``, all are visible
+    and the animation scales the hidden ones away (:func:`build_animation`).
+    """
     for idx, (seg, pts) in enumerate(zip(segments, paths)):
         color = _trial_color(idx, len(segments))
         current = scene.viewer[f"{scene.root}/paths/{idx}/current"]
         current.set_object(mg.Line(mg.PointsGeometry(pts), mg.LineBasicMaterial(color=color, linewidth=2)))
-        current.set_property("visible", idx == 0)
+        current.set_property("visible", animated or idx == 0)
         faded = mg.LineBasicMaterial(color=0x777777, linewidth=1, transparent=True, opacity=0.45)
         previous = scene.viewer[f"{scene.root}/paths/{idx}/previous"]
         previous.set_object(mg.Line(mg.PointsGeometry(pts), faded))
-        previous.set_property("visible", False)
+        previous.set_property("visible", animated)
         panel, text = _text_panel([seg.label], LABEL_WIDTH_U * view.unit)
         label = scene.viewer[f"{scene.root}/labels/{idx}"]
         label.set_object(panel, text)
         # Centred in the view (the target is the middle of the framed box), above the gauge caption.
         label.set_transform(view.pose(0.0, view.content[3] + (LABEL_TOP_U - 0.9) * view.unit))
-        label.set_property("visible", idx == 0)
+        label.set_property("visible", animated or idx == 0)
 
 
 def _show_segment(scene: TrialScene, count: int, idx: int) -> None:
@@ -504,20 +511,41 @@ def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) 
     animation.clips[_path_of(scene.viewer, f"{scene.root}/gauge/bar")] = _clip(
         frames, {"scale": ("vector3", gauge)}, fps
     )
-    bounds = [*starts, frame]
-    for idx in range(len(starts)):
+    # Segment idx is shown over [start_idx, start_idx+1); the last one stays shown once the animation has ended.
+    bounds: list[int | None] = [*starts, None]
+    count = len(starts)
+    for idx in range(count):
         shown = {
             f"labels/{idx}": (bounds[idx], bounds[idx + 1]),
             f"paths/{idx}/current": (bounds[idx], bounds[idx + 1]),
-            f"paths/{idx}/previous": (bounds[min(idx + 1, len(starts))], bounds[min(idx + 2, len(starts))]),
+            f"paths/{idx}/previous": (bounds[idx + 1], bounds[idx + 2]) if idx + 1 < count else (None, None),
         }
         for node, (start, end) in shown.items():
-            keys = sorted({0, start, end})
-            values = [bool(start <= k < end) for k in keys]
+            keys, values = _step_keys(start, end, frame)
             animation.clips[_path_of(scene.viewer, f"{scene.root}/{node}")] = _clip(
-                keys, {"visible": ("boolean", values)}, fps
+                keys, {"scale": ("vector3", [[v, v, v] for v in values])}, fps
             )
     return animation
+
+
+HIDDEN_SCALE = 1e-6
+"""Scale of a node while it is hidden in the animation. Visibility is animated through the scale: meshcat
+stops and resets its clips once they have all ended, and a boolean ``visible`` track then loses its last
+value (the last trial's label vanished at the end), while scales, like the poses, keep theirs."""
+
+
+def _step_keys(start: int | None, end: int | None, frames: int) -> tuple[list[int], list[float]]:
+    """Keyframes of a scale that is 1 on frames [start, end) (end None: to the last frame) and tiny elsewhere."""
+
+    def scale(k: int) -> float:
+        return 1.0 if start is not None and start <= k and (end is None or k < end) else HIDDEN_SCALE
+
+    edges = {0, frames - 1}
+    for k in (start, end):
+        if k is not None:
+            edges |= {k - 1, k}
+    keys = sorted(k for k in edges if 0 <= k < frames)
+    return keys, [scale(k) for k in keys]
 
 
 def _path_of(viewer: Any, path: str) -> Any:
@@ -733,7 +761,7 @@ def export_html(
     view = scene_view(scene, segments, paths)
     scene.load()
     scene.place(view)
-    _draw_static(scene, segments, paths, view)
+    _draw_static(scene, segments, paths, view, animated=True)
     first_trial = segments[0].result.trials[segments[0].trial - 1]
     scene.show(first_trial.q[0], first_trial.q[0] - first_trial.e[0])
     viewer.set_animation(build_animation(scene, segments, fps), play=True, repetitions=1)
