@@ -5,25 +5,64 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from pdtilc_pin.app.paper import run_paper_case
+import numpy as np
+import pytest
+
+from pdtilc_pin.app.paper import PaperSetup, run_paper_case
 from pdtilc_pin.app.report import markdown_table
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def _readme_table() -> str:
-    text = README.read_text(encoding="utf-8")
+@pytest.fixture(scope="module")
+def case1():
+    return run_paper_case(1)  # the defaults of `pdtilc paper`: 10 trials, 20 s, λ = 0.5, seed 0
+
+
+@pytest.fixture(scope="module")
+def text() -> str:
+    return README.read_text(encoding="utf-8")
+
+
+def _readme_table(text: str) -> str:
     match = re.search(r"^\| trial \|.*?(?=\n\n)", text, flags=re.S | re.M)
     assert match, "README has no per-trial table"
     return match.group(0).strip()
 
 
-def test_readme_table_is_the_default_paper_run():
-    result = run_paper_case(1)  # the defaults of `pdtilc paper`: 10 trials, 20 s, λ = 0.5, seed 0
-    assert _readme_table() == markdown_table(result).strip()
+def _bullets(text: str) -> str:
+    start = text.index("- **Met:**")
+    return text[start : text.index("## Any URDF arm")]
 
 
-def test_readme_states_the_two_commands():
-    text = README.read_text(encoding="utf-8")
+def test_readme_table_is_the_default_paper_run(case1, text):
+    assert _readme_table(text) == markdown_table(case1).strip()
+
+
+def test_readme_verdicts_quote_the_run(case1, text):
+    """The figures in the Met / Not met bullets, each against the run, at the precision written."""
+    bullets = " ".join(_bullets(text).split())
+    mae = case1.mae_after_ts
+    assert f"({mae[1].max():.1e} rad at trial 2".replace("e-0", "e-") in bullets
+    assert f"at most {mae[2:].max():.1e} rad after)".replace("e-0", "e-") in bullets
+    assert "by more than three orders of magnitude" in bullets and 1e3 < 0.004 / mae[1:].max() < 1e4
+    assert f"ρ((I − M⁻¹·H2)⁻¹) ≤ {np.max(case1.rho_max):.4f}" in bullets
+    setup = PaperSetup()
+    t = np.linspace(0.0, 2 * np.pi / 3, 2001)
+    qd, vd, ad = setup.reference.sample(t)
+    g1 = np.abs([setup.robot.gravity_torque(q)[0] for q in qd])
+    tau = np.abs([setup.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, vd, ad)])
+    assert f"needs {g1.min():.0f}–{g1.max():.0f} N·m" in bullets
+    assert f"peaks at ≈ {tau[:, 0].max():.0f} N·m" in bullets
+    peak = case1.peak_torque_after_transient[-1]
+    assert f"the measured peak after {case1.metrics[-1].transient_s:g} s is ≈ {peak[0]:.0f} N·m" in bullets
+    assert f"u2 ≈ {peak[1]:.1f} N·m" in bullets
+    s_before = max(float(np.abs(tr.s[tr.t < case1.surface.Ts]).max()) for tr in case1.trials[1:])
+    assert f"|S| up to ≈ {s_before:.1g} rad/s" in bullets
+    late = float(np.max(case1.settling_time[1:] - case1.settling_bound[1:]))
+    assert f"up to {late:.1f} s after t_s(e(0))" in bullets
+
+
+def test_readme_states_the_two_commands(text):
     assert "pip install . && pdtilc paper --out results/" in text
     assert 'pip install -e ".[test]" && python -m pytest' in text

@@ -125,8 +125,12 @@ def _text_png(lines: Sequence[str], width: int = 1024, height: int = 128) -> byt
             return ImageFont.load_default()
 
     size = int(height / (1.15 * len(lines) + 0.3))
+    # Text length grows about linearly with the font size: one measure, then a check.
+    longest = max(draw.textlength(line, font=font_of(size)) for line in lines)
+    if longest > width - 24:
+        size = max(8, int(size * (width - 24) / longest))
     while size > 8 and max(draw.textlength(line, font=font_of(size)) for line in lines) > width - 24:
-        size -= 2
+        size -= 1
     font = font_of(size)
     top = (height - 1.15 * size * len(lines)) / 2
     for i, line in enumerate(lines):
@@ -504,7 +508,7 @@ def build_animation(scene: TrialScene, segments: Sequence[Segment], fps: float) 
             frames,
             {
                 "position": ("vector3", [list(m[:3, 3]) for m in mats]),
-                "quaternion": ("quaternion", [mca.js_quaternion(m) for m in mats]),
+                "quaternion": ("quaternion", [_js_quaternion(m) for m in mats]),
             },
             fps,
         )
@@ -546,6 +550,12 @@ def _step_keys(start: int | None, end: int | None, frames: int) -> tuple[list[in
             edges |= {k - 1, k}
     keys = sorted(k for k in edges if 0 <= k < frames)
     return keys, [scale(k) for k in keys]
+
+
+def _js_quaternion(matrix: np.ndarray) -> list[float]:
+    """three.js order (x, y, z, w) of a homogeneous transform's rotation (Pinocchio's, faster than meshcat's)."""
+    q = pin.Quaternion(np.ascontiguousarray(matrix[:3, :3]))
+    return [float(q.x), float(q.y), float(q.z), float(q.w)]
 
 
 def _path_of(viewer: Any, path: str) -> Any:
@@ -625,7 +635,8 @@ class SceneRecorder:
         data = command.lower()
         self.commands.append(data)
         kind, path = data["type"], data["path"]
-        packed = umsgpack.packb(data)
+        # The animation is packed once, compacted: packing meshcat's per-key maps took most of the export time.
+        packed = umsgpack.packb(_compact_animation(data) if kind == "set_animation" else data)
         if kind == "delete":
             for key in [k for k in self.nodes if k == path or k.startswith(path + "/")]:
                 del self.nodes[key]
@@ -638,7 +649,7 @@ class SceneRecorder:
         elif kind == "set_property":
             node["properties"].append(packed)
         elif kind == "set_animation":
-            node["animation"] = umsgpack.packb(_compact_animation(data))
+            node["animation"] = packed
 
     def static_html(self, title: str = "pdtilc trials") -> str:
         """The recorded scene as a standalone HTML page (viewer JavaScript inlined)."""
