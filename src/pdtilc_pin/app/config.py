@@ -18,6 +18,7 @@ folder. See ``src/pdtilc_pin/app/configs/paper.toml`` for every key.
 from __future__ import annotations
 
 import math
+import os
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -324,7 +325,7 @@ def _relative_to(path: str | None, source_file: str | None) -> str | None:
     """A relative path of a config file, resolved against the file's folder (as robot.source is)."""
     if path is None or source_file is None or Path(path).is_absolute():
         return path
-    return str(Path(source_file).parent / path)
+    return os.path.normpath(Path(source_file).parent / path)  # "examples/../results/x" reads "results/x"
 
 
 def load_config(path: str | Path) -> ExperimentConfig:
