@@ -137,3 +137,19 @@ def test_readme_html_sizes(tmp_path):
     exp, result = run_experiment(config, progress=None)
     panda_page = export_html(result, tmp_path / "panda.html", robot=exp.robot).stat().st_size / 1e6
     assert panda_page == pytest.approx(_size_mb(README, r"Panda's alone make ≈ ([0-9.]+) MB"), rel=0.1)
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_cited_tests_exist(page):
+    """A page that says "checked by tests/x.py::test_y" names a test that exists."""
+    text = (ROOT / page).read_text(encoding="utf-8")
+    for path, name in re.findall(r"(tests/[a-z_]+\.py)::([a-z_0-9]+)", text):
+        assert (ROOT / path).is_file(), f"{page} cites a missing {path}"
+        assert re.search(rf"^def {name}\(", (ROOT / path).read_text(encoding="utf-8"), flags=re.M), (
+            f"{page} cites {path}::{name}, which does not exist"
+        )
+    for name in re.findall(r"`(test_[a-z_0-9]+)`", text):  # a bare test name: in some test file
+        assert any(
+            re.search(rf"^def {name}\(", p.read_text(encoding="utf-8"), flags=re.M)
+            for p in (ROOT / "tests").glob("*.py")
+        ), f"{page} cites {name}, which no test file defines"
