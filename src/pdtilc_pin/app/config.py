@@ -11,12 +11,14 @@ the key's path (``run.trials``) and what is allowed. Example::
     trials = 5
     duration = 10.0                   # [s]
 
-See ``src/pdtilc_pin/app/configs/paper.toml`` for every key.
+Relative paths (``robot.source``, ``output.dir``) are resolved against the config file's
+folder. See ``src/pdtilc_pin/app/configs/paper.toml`` for every key.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -205,7 +207,7 @@ class ExperimentConfig:
         return Path(self.source_file).parent if self.source_file else None
 
     def output_dir(self) -> Path:
-        """Where results go: ``[output] dir`` or ``results/<robot name>``."""
+        """Where results go: ``[output] dir`` (relative to the config file) or ``results/<robot name>``."""
         return Path(self.out) if self.out else Path("results") / Path(self.robot).stem
 
     def for_law(self, name: str) -> ExperimentConfig:
@@ -315,7 +317,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         disturbance_amplitude=dist.floats("amplitude"),
         disturbance_omega=dist.floats("omega"),
         disturbance_offset=dist.floats("offset"),
-        out=out.string("dir", None),
+        out=_relative_to(out.string("dir", None), source_file),
         html=out.boolean("html", False),
         source_file=source_file,
     )
@@ -431,6 +433,13 @@ def _parse_law(law: _Section, gains: _Section) -> tuple[str, dict[str, Any], str
             raise ConfigError(f"law {name!r} has parameters both in [law] and in [law.{name}]: keep one")
         params = tables[name]
     return name, params, "law", tables
+
+
+def _relative_to(path: str | None, source_file: str | None) -> str | None:
+    """A relative path of a config file, resolved against the file's folder (as robot.source is)."""
+    if path is None or source_file is None or Path(path).is_absolute():
+        return path
+    return os.path.normpath(Path(source_file).parent / path)  # "examples/../results/x" reads "results/x"
 
 
 def load_config(path: str | Path) -> ExperimentConfig:

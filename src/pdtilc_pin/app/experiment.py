@@ -21,7 +21,7 @@ from ..simulate import TimeGrid
 from ..surface import PredefinedTimeSurface
 from .config import ExperimentConfig
 from .plots import write_figures
-from .report import console_table, write_report
+from .report import console_table, settling_verdict, write_report
 
 __all__ = ["Experiment", "build_experiment", "run_experiment", "write_outputs"]
 
@@ -193,6 +193,7 @@ def write_outputs(exp: Experiment, result: ILCResult, out: Path, *, html: bool =
     sections = [
         ("Setup derived from the config", "\n".join(f"- {note}" for note in exp.notes)),
         ("Convergence condition", _convergence_line(exp, result)),
+        ("Settling against the predefined time", settling_verdict(result)),
     ]
     if html:
         from .visualize import export_html
@@ -218,6 +219,7 @@ def summary(exp: Experiment, result: ILCResult) -> str:
         console_table(result),
         "",
         _convergence_line(exp, result),
+        "settling before Ts: " + settling_verdict(result).replace("**", ""),
     ]
     return "\n".join(lines)
 
