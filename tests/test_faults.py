@@ -197,7 +197,7 @@ def test_command_line_overrides_are_checked_like_config_keys(tmp_path, capsys, f
 
 def test_paper_into_a_folder_in_use_refuses_too(tmp_path, capsys):
     with storage.FolderLock(tmp_path, "pdtilc run held.toml"):
-        assert main(["paper", "--trials", "1", "--duration", "2", "--no-sensitivity", "--out", str(tmp_path)]) == 2
+        assert main(["paper", "--trials", "1", "--duration", "9", "--no-sensitivity", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert f"pid {os.getpid()}" in err and "'pdtilc run held.toml'" in err and "== Case 1" not in err
 

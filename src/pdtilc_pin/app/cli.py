@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..exceptions import ConfigError, DisturbanceError, DivergenceError, ParameterError, PdtilcError
+from ..exceptions import DisturbanceError, DivergenceError, ParameterError, PdtilcError
 from ..laws import LAWS
 from ..learning import ProgressPrinter
 from ..results import ILCResult
@@ -152,11 +152,7 @@ def _paper_in_folder(args: argparse.Namespace) -> int:
 
     from .rundir import RunFolder
 
-    for flag, value, valid in (("--trials", args.trials, args.trials >= 1), ("--seed", args.seed, args.seed >= 0)):
-        if not valid:
-            raise ConfigError(
-                f"{flag} must be {'>= 1' if flag == '--trials' else 'a non-negative integer'}, got {value!r}"
-            )
+    _check_paper_args(args)  # before the folder is created or locked
     out = Path(args.out)
     with RunFolder(out, "pdtilc paper " + " ".join(sys.argv[2:])) as folder:
         staged = copy.copy(args)
