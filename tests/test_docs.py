@@ -88,10 +88,10 @@ def test_speed_block_never_prints_nan():
 def test_readme_gain_margin_is_what_the_code_does():
     import inspect
 
-    from pdtilc_pin.app.config import ExperimentConfig
     from pdtilc_pin.defaults import default_gains
+    from pdtilc_pin.laws import PDTypeILC
 
-    margin = ExperimentConfig(robot="two_link").margin
+    margin = PDTypeILC.DEFAULT_MARGIN
     assert inspect.signature(default_gains).parameters["margin"].default == margin
     text = " ".join(README.split())
     assert f"at least 2·margin = {2 * margin:g} (`[gains] margin`, default {margin:g})" in text

@@ -379,5 +379,6 @@ def _rho_along(law: LearningLaw, out: dict[str, np.ndarray]) -> np.ndarray:
     if R is None:
         return np.full(len(out["q"]), np.nan)
     if mu is None or mu.shape[-1] != R.shape[0]:
+        assert mass is not None  # the numpy engine returns the stacked M(q_i)
         mu = eigenvalues_minv_times(mass, R)
     return np.asarray(law.contraction(mu), dtype=float)

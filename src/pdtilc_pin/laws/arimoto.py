@@ -89,9 +89,7 @@ class ArimotoILC(LearningLaw):
         if len(shapes) != 1:
             raise ShapeError(f"gains gamma_p, gamma_d, Kp, Kd must have one shape, got {sorted(shapes)}")
         super().__init__(self.gamma_d.shape[0], q_filter)
-        terms = FeedbackForm.zeros(self.n)
-        terms.update(Gp=-self.Kp, Gd=-self.Kd)
-        self._form = FeedbackForm(**terms)
+        self._form = FeedbackForm.build(self.n, Gp=-self.Kp, Gd=-self.Kd)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> ArimotoILC:

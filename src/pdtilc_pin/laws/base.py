@@ -147,9 +147,17 @@ class FeedbackForm:
     Cd: np.ndarray | None = None
 
     @classmethod
-    def zeros(cls, n: int) -> dict[str, np.ndarray]:
-        """Zero gains for every matrix term, to update with the terms a law uses."""
-        return {k: np.zeros((n, n)) for k in ("Gs", "Gr", "Gp", "Gd", "K", "Cp", "Cd")}
+    def build(cls, n: int, *, model: bool = False, **terms: np.ndarray) -> FeedbackForm:
+        """The form with the given n×n terms (Gs, Gr, Gp, Gd, K, Cp, Cd), zeros elsewhere."""
+        names = ("Gs", "Gr", "Gp", "Gd", "K", "Cp", "Cd")
+        unknown = sorted(set(terms) - set(names))
+        if unknown:
+            raise ParameterError(f"unknown feedback term {unknown[0]!r}; the terms are {', '.join(names)}")
+        g = {k: np.asarray(terms[k], dtype=float) if k in terms else np.zeros((n, n)) for k in names}
+        for k, value in g.items():
+            if value.shape != (n, n):
+                raise ShapeError(f"feedback term {k} must have shape ({n}, {n}), got {value.shape}")
+        return cls(g["Gs"], g["Gr"], g["Gp"], g["Gd"], g["K"], model, g["Cp"], g["Cd"])
 
     @property
     def n(self) -> int:

@@ -49,9 +49,7 @@ class ComputedTorque(LearningLaw):
         if self.Kp.shape != self.Kd.shape:
             raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
         super().__init__(self.Kp.shape[0])
-        terms = FeedbackForm.zeros(self.n)
-        terms.update(Cp=-self.Kp, Cd=-self.Kd)
-        self._form = FeedbackForm(model=True, **terms)
+        self._form = FeedbackForm.build(self.n, model=True, Cp=-self.Kp, Cd=-self.Kd)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> ComputedTorque:

@@ -71,9 +71,7 @@ class PDTypeILC(LearningLaw):
             raise ShapeError(f"gains H1 {H1m.shape} and H2 {H2m.shape} must have the same shape")
         super().__init__(H1m.shape[0], q_filter)
         self.H1, self.H2 = H1m, H2m
-        zeros = FeedbackForm.zeros(self.n)
-        zeros.update(Gs=self.H1, Gr=self.H2, K=self.H2)
-        self._form = FeedbackForm(**zeros)
+        self._form = FeedbackForm.build(self.n, Gs=self.H1, Gr=self.H2, K=self.H2)
 
     @classmethod
     def paper(cls) -> PDTypeILC:

@@ -74,9 +74,7 @@ class PDFeedback(LearningLaw):
         if self.Kp.shape != self.Kd.shape:
             raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
         super().__init__(self.Kp.shape[0])
-        terms = FeedbackForm.zeros(self.n)
-        terms.update(Gp=-self.Kp, Gd=-self.Kd)
-        self._form = FeedbackForm(**terms)
+        self._form = FeedbackForm.build(self.n, Gp=-self.Kp, Gd=-self.Kd)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> PDFeedback:
