@@ -12,7 +12,7 @@ import sys
 import time
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from .results import ILCResult
 from .robot import Robot
 from .simulate import DEFAULT_DIVERGENCE_BOUND, TimeGrid, simulate_trial
 from .surface import PredefinedTimeSurface
+
+if TYPE_CHECKING:
+    from .sampled import DigitalSettings
 
 __all__ = ["ProgressPrinter", "paper_initial_states", "run_ilc"]
 
@@ -76,6 +79,8 @@ def run_ilc(
     transient_s: float = DEFAULT_TRANSIENT_S,
     engine: str = "auto",
     resume: ILCResult | None = None,
+    digital: DigitalSettings | None = None,
+    plant: Robot | None = None,
 ) -> ILCResult:
     """Run ``trials`` learning trials of ``duration`` seconds and return an :class:`ILCResult`.
 
@@ -91,6 +96,8 @@ def run_ilc(
             states): its trials are kept as trials 1..m and the run continues with trial
             m + 1, the memory rebuilt by replaying the law's update over the saved trials,
             so the continued run is bit-identical to an uninterrupted one.
+        digital: run every trial in digital mode (:mod:`pdtilc_pin.sampled`), on the control
+            grid ``digital.period`` (``dt`` is then ignored), against ``plant`` (default ``robot``).
 
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
@@ -100,7 +107,7 @@ def run_ilc(
     n = robot.nv
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
-    grid = TimeGrid(float(duration), float(dt))
+    grid = TimeGrid(float(duration), float(dt if digital is None else digital.period))
     if not surface.Ts < duration:
         raise ParameterError(
             f"the predefined time Ts = {surface.Ts!r} s must be shorter than the trial duration "
@@ -128,6 +135,9 @@ def run_ilc(
         disturbance=disturbance,
         seed=seed if initial_states is None else None,
     )
+    if digital is not None:
+        result.meta["digital"] = digital.to_dict()
+        result.meta["plant_mass"] = (plant or robot).total_mass
     memory = np.zeros((grid.steps + 1, n))
     first = 1
     if resume is not None:
@@ -148,6 +158,8 @@ def run_ilc(
                 divergence_bound=divergence_bound,
                 trial_index=k,
                 engine=engine,
+                digital=digital,
+                plant=plant,
             )
         except DivergenceError as err:
             err.partial = result

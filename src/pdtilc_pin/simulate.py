@@ -20,7 +20,7 @@ import functools
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -32,6 +32,9 @@ from .laws import FeedbackForm, LearningLaw, Signals
 from .reference import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
+
+if TYPE_CHECKING:
+    from .sampled import DigitalSettings
 
 __all__ = ["DEFAULT_DIVERGENCE_BOUND", "ENGINES", "TimeGrid", "Trial", "simulate_trial"]
 
@@ -119,6 +122,8 @@ def simulate_trial(
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
     trial_index: int = 1,
     engine: str = "auto",
+    digital: DigitalSettings | None = None,
+    plant: Robot | None = None,
 ) -> Trial:
     """Run one trial from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0).
 
@@ -126,6 +131,9 @@ def simulate_trial(
         engine: ``"auto"`` (compiled kernel when it applies), ``"compiled"`` or ``"python"``.
             Both compute the same trial; the Python one is the reference implementation
             and also serves laws without a generic form and state-dependent disturbances.
+        digital: run the sampled-data (digital) mode instead of the ideal one: the
+            :class:`~pdtilc_pin.controller.Controller` every ``digital.period`` (= ``grid.dt``),
+            against ``plant`` (default: ``robot``, the controller's model); see :mod:`pdtilc_pin.sampled`.
 
     Raises:
         DivergenceError: the state turned non-finite or left ``divergence_bound``
@@ -147,6 +155,11 @@ def simulate_trial(
         u_memory = np.zeros((steps + 1, n))
     if u_memory.shape != (steps + 1, n):
         raise ShapeError(f"u_memory must have shape ({steps + 1}, {n}), got {u_memory.shape}")
+    if digital is not None:
+        return _run_digital(robot, reference, surface, law, x0, u_memory, grid, digital, plant, disturbance,
+                            divergence_bound, trial_index, engine)
+    if plant is not None and plant is not robot:
+        raise ParameterError("a plant other than the model runs in digital mode only (pass digital=DigitalSettings())")
 
     half = grid.half_times
     qd, vd, ad = sample_reference(reference, half, n)
@@ -175,6 +188,45 @@ def simulate_trial(
     rho = _rho_along(law, out.pop("mass"))
     out.setdefault("s0", s0)
     return Trial(t=grid.times, rho=rho, x0=x0.copy(), **out)
+
+
+def _run_digital(
+    robot: Robot,
+    reference: object,
+    surface: PredefinedTimeSurface,
+    law: LearningLaw,
+    x0: np.ndarray,
+    u_memory: np.ndarray,
+    grid: TimeGrid,
+    digital: DigitalSettings,
+    plant: Robot | None,
+    disturbance: Callable[..., object] | None,
+    bound: float,
+    trial_index: int,
+    engine: str,
+) -> Trial:
+    """The digital mode: the controller every period against the plant (numpy engine)."""
+    from .sampled import draw_trial_noise, run_digital_trial
+
+    if abs(grid.dt - digital.period) > 1e-12 * digital.period:
+        raise ParameterError(f"digital mode runs on the control grid: dt = {grid.dt!r} s must equal the period")
+    if engine == "compiled":
+        raise ParameterError("engine='compiled' cannot run this trial: the kernel has no digital mode yet")
+    if plant is not None and plant.nv != robot.nv:
+        raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
+    ctrl = digital.controller(robot, reference, surface, law, grid.duration)
+    ctrl.memory = np.array(u_memory, dtype=float)
+    noise = draw_trial_noise(digital, grid.steps + 1, robot.nv, trial_index)
+    return run_digital_trial(
+        plant if plant is not None else robot,
+        ctrl,
+        x0,
+        digital,
+        noise,
+        disturbance=disturbance,
+        divergence_bound=bound,
+        trial_index=trial_index,
+    )
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ from .base import FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_
 from .computed_torque import ComputedTorque
 from .paper import PDTypeILC, spectral_radius
 from .pd import PDFeedback
+from .realisable import RealisablePTILC
 
 __all__ = [
     "LAWS",
@@ -27,6 +28,7 @@ __all__ = [
     "PDFeedback",
     "PDTypeILC",
     "QFilter",
+    "RealisablePTILC",
     "Signals",
     "gain_matrix",
     "get_law",
@@ -35,7 +37,9 @@ __all__ = [
     "spectral_radius",
 ]
 
-LAWS: dict[str, type[LearningLaw]] = {cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque)}
+LAWS: dict[str, type[LearningLaw]] = {
+    cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC)
+}
 """The registry: ``[law] type`` → law class."""
 
 L = TypeVar("L", bound=type[LearningLaw])

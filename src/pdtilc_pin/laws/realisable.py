@@ -1,0 +1,165 @@
+"""A realisable predefined-time PD-type ILC: the paper's surface S, convergence from the update.
+
+The paper's law feeds the current q̈ back with gain H2 and needs every μ = eig(M⁻¹·H2) > 2;
+a sampled controller knows q̈ only from past samples, and then that loop has roots with
+Re s = ln(μ)/Tc: it diverges within a few periods. This law keeps S, its predefined time Ts
+and S(0) = 0, makes the q̈ feedback weak and stabilising, and takes the convergence from the
+learning update instead, where the whole previous trial is known::
+
+    inside trial k+1:   u = m_(k+1)(t) − Ks·S − Ka·Ṡ                  (Ṡ = q̈̂ + R; Ka = 0 by default)
+    between trials:     m_(k+1) = Q( m_k − γ·[(M̂(q_k) + Ka)·Ṡ_k + Ks·S_k] )
+
+with Ṡ_k the central difference of the stored S_k (non-causal, exact between trials), M̂ the
+controller's model and Q the zero-phase Q-filter. Convergence (the analogue of Theorem 3, with
+B = M⁻¹ of the plant): the memory error contracts when
+
+    ρ( I − γ·(M̂ + Ka)·(M + Ka)⁻¹ ) < 1     along the trajectory,
+
+which is |1 − γ| < 1 for an exact model (0 < γ < 2). As a digital controller with period Tc and a
+total sensor + actuator delay of d periods it also needs every eigenvalue μa of M⁻¹·Ka below 1
+(the neutral-type loop) and ``Tc·μs < 2·sin(π / (2·(2d + 1)))`` for μs the eigenvalues of
+(M + Ka)⁻¹·Ks (the sampled S-loop S_(i+1) = S_i − Tc·μs·S_(i−d)). See docs/digital.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pinocchio as pin
+
+from ..exceptions import ParameterError, ShapeError
+from .base import GAIN, Q_FILTER_SPECS, FeedbackForm, LawContext, LearningLaw, Params, ParamSpec, QFilter, gain_matrix
+
+if TYPE_CHECKING:
+    from ..robot import Robot
+    from ..simulate import Trial
+
+__all__ = ["RealisablePTILC", "sampled_loop_bound"]
+
+DEFAULT_GAMMA = 1.0
+"""Default learning rate γ (ρ = |1 − γ| = 0 on an exact model)."""
+DEFAULT_LOOP_GAIN = 0.3
+"""Default Tc·max μs: below 2·sin(π/10) ≈ 0.618, the bound for 2 periods of delay."""
+DEFAULT_Q_FILTER_HZ = 10.0
+"""Default cutoff of the Q-filter [Hz]: the memory must not integrate noise."""
+
+
+def sampled_loop_bound(delay: int) -> float:
+    """The largest stable Tc·μs of S_(i+1) = S_i − Tc·μs·S_(i−d): 2·sin(π / (2·(2d + 1)))."""
+    if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+        raise ParameterError(f"delay must be an integer >= 0 [periods], got {delay!r}")
+    return 2.0 * math.sin(math.pi / (2.0 * (2 * delay + 1)))
+
+
+class RealisablePTILC(LearningLaw):
+    """Realisable predefined-time ILC: u = m − Ks·S − Ka·Ṡ; m_(k+1) = Q(m_k − γ·((M̂ + Ka)·Ṡ_k + Ks·S_k)).
+
+    Args:
+        robot: the controller's model (M̂ in the update).
+        Ks: feedback gain on S [N·m·s/rad] (symmetric positive definite, or a vector).
+        Ka: feedback gain on Ṡ [N·m·s²/rad] (positive semi-definite; every eig(M⁻¹·Ka) < 1).
+        gamma: learning rate γ, 0 < γ < 2.
+        q_filter: the zero-phase Q-filter (default 10 Hz; None disables it).
+
+    Config (``[law] type = "realisable"``): ``Ks`` (or ``loop_gain`` = Tc·max eig(M⁻¹·Ks), default
+    0.3, with Ks ∝ diag max M_ii), ``Ka`` (default 0), ``gamma`` (default 1), ``q_filter`` [Hz]
+    (default 10), ``q_order``.
+    """
+
+    name = "realisable"
+    summary = "realisable predefined-time ILC: PD on S in the trial, D-type learning on S between trials"
+    rho_label = "ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹)"
+    config_keys = {
+        "Ks": GAIN,
+        "Ka": GAIN,
+        "gamma": ParamSpec("number", lo=0.0, hi=2.0, doc="learning rate γ in (0, 2)"),
+        "loop_gain": ParamSpec("number", lo=0.0, hi=2.0, doc="Tc·max eig(M⁻¹·Ks)"),
+        **Q_FILTER_SPECS,
+    }
+    exclusive = (("Ks", "loop_gain"),)
+
+    def __init__(
+        self,
+        robot: Robot,
+        Ks: Any,
+        Ka: Any = None,
+        *,
+        gamma: float = DEFAULT_GAMMA,
+        q_filter: QFilter | None = QFilter(DEFAULT_Q_FILTER_HZ),
+    ) -> None:
+        n = robot.nv
+        self.Ks = gain_matrix(Ks, "Ks", n=n)
+        self.Ka = np.zeros((n, n)) if Ka is None else gain_matrix(Ka, "Ka", definite=False, n=n)
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < gamma < 2.0:
+            raise ParameterError(f"learning rate gamma must lie in (0, 2), got {gamma!r}")
+        super().__init__(n, q_filter)
+        self.robot, self.gamma = robot, float(gamma)
+        self._data = robot.model.createData()
+        terms = FeedbackForm.zeros(n)
+        terms.update(Gs=-self.Ks, Gr=-self.Ka, K=-self.Ka)
+        self._form = FeedbackForm(**terms)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> RealisablePTILC:
+        """Gains from the config, or Ks from ``loop_gain`` and the control period ``ctx.dt``."""
+        cls.check_params(params, path)
+        p = Params(params, path, cls.config_keys)
+        n = ctx.robot.nv
+        Ka = p.gain("Ka", n, definite=False)
+        gamma = p.number("gamma", DEFAULT_GAMMA)
+        if not gamma < 2.0:
+            raise ParameterError(f"{path}.gamma must lie in (0, 2), got {gamma!r}")
+        q_filter = p.q_filter() if p.has("q_filter") else QFilter(DEFAULT_Q_FILTER_HZ, int(params.get("q_order", 2)))
+        Ks = p.gain("Ks", n)
+        if Ks is None:
+            loop = p.number("loop_gain", DEFAULT_LOOP_GAIN)
+            masses = ctx.masses()
+            d = masses[:, np.arange(n), np.arange(n)].max(axis=0)
+            extra = np.zeros((n, n)) if Ka is None else Ka
+            # max eig((M + Ka)⁻¹·D) over the visited configurations, via the symmetric form.
+            scale = 1.0 / np.sqrt(d)
+            sym = (masses + extra) * scale[None, :, None] * scale[None, None, :]
+            mu_max = 1.0 / np.linalg.eigvalsh(sym).min()
+            Ks = np.diag(d * loop / (ctx.dt * mu_max))
+            ctx.notes.append(
+                f"realisable law: Ks = diag({', '.join(f'{x:.4g}' for x in np.diag(Ks))}) "
+                f"(Tc·max eig(M⁻¹·Ks) = {loop:g} at Tc = {ctx.dt:g} s), γ = {gamma:g}, "
+                f"Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
+            )
+        return cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter)
+
+    def form(self) -> FeedbackForm:
+        """Gs = −Ks, Gr = K = −Ka: u = m − Ks·S − Ka·(R + q̈)."""
+        return self._form
+
+    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
+        """m_k − γ·((M̂(q_k) + Ka)·Ṡ_k + Ks·S_k), Ṡ_k the central difference of the stored S_k."""
+        if memory.shape != trial.s.shape:
+            raise ShapeError(f"memory {memory.shape} and trial {trial.s.shape} differ in shape")
+        dt = float(trial.t[1] - trial.t[0])
+        sdot = np.gradient(trial.s, dt, axis=0)
+        model, data = self.robot.model, self._data
+        corr = sdot @ self.Ka.T + trial.s @ self.Ks.T
+        for i, q in enumerate(trial.q):
+            m = pin.crba(model, data, q)
+            corr[i] += (np.triu(m) + np.triu(m, 1).T) @ sdot[i]
+        return memory - self.gamma * corr
+
+    def rho(self, minv: np.ndarray) -> np.ndarray:
+        """ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) with M̂ = M (the model the trial saw): |1 − γ|·… per sample."""
+        minv = np.asarray(minv, dtype=float)
+        mass = np.linalg.inv(minv)
+        eye = np.eye(self.n)
+        mat = eye - self.gamma * (mass + self.Ka) @ np.linalg.inv(mass + self.Ka)
+        return np.max(np.abs(np.linalg.eigvals(mat)), axis=-1)
+
+    def convergence_hint(self) -> str:
+        """γ in (0, 2) on a good model."""
+        return "keep gamma in (0, 2) and the model close to the plant"
+
+    def params(self) -> dict[str, object]:
+        """Gains for saved metadata."""
+        return {"Ks": self.Ks.tolist(), "Ka": self.Ka.tolist(), "gamma": self.gamma}
