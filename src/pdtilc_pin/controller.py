@@ -248,11 +248,11 @@ def _limit(value: object, n: int) -> np.ndarray:
     """Per-joint torque limit [N·m] (inf: none)."""
     if value is None:
         return np.full(n, np.inf)
-    arr = np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() if np.ndim(value) == 0 else None
-    if arr is None:
-        arr = np.asarray(value, dtype=float)
-        if arr.shape != (n,):
-            raise ShapeError(f"torque_limit must be a number or {n} numbers, got shape {arr.shape}")
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ShapeError(f"torque_limit must be a number or {n} numbers, got shape {arr.shape}")
     if np.any(np.isnan(arr)) or np.any(arr <= 0):
         raise ParameterError(f"torque_limit must be > 0 [N·m] (inf: none), got {arr.tolist()}")
     return arr

@@ -45,7 +45,9 @@ __all__ = [
 ]
 
 DEFAULT_SUBSTEPS = 2
-"""RK4 steps of the plant per control period (benchmarks/bench_substeps.py: 2 is within 1e-9 rad of 16)."""
+"""RK4 steps of the plant per control period. Measured (benchmarks/bench_substeps.py, paper arm, Tc = 1 ms,
+4 s): max |q − q_32| = 4.6e-12 rad with 1 substep, 2.9e-13 with 2, for 5 % more time; 2 keeps a margin for
+stiffer or lighter arms."""
 
 
 @dataclass(frozen=True)
@@ -202,8 +204,13 @@ def run_digital_trial(
     disturbance: Callable[..., object] | None = None,
     divergence_bound: float = 1.0e4,
     trial_index: int = 1,
+    record: dict[str, np.ndarray] | None = None,
 ) -> Trial:
-    """One sampled-data trial: the controller (memory as it holds it) against ``plant`` from x0 (numpy engine)."""
+    """One sampled-data trial: the controller (memory as it holds it) against ``plant`` from x0 (numpy engine).
+
+    ``record``, when given, receives the plant's true ``q``, ``v`` at the control instants and the
+    ``torque`` τ it received over each period (the last row: zeros), samples × n.
+    """
     n, steps, tc = plant.nv, controller.grid.steps, controller.period
     sub = settings.substeps
     h = tc / sub
@@ -224,6 +231,9 @@ def run_digital_trial(
     true_q = np.zeros((steps + 1, n))
     true_v = np.zeros((steps + 1, n))
     commands = np.zeros((steps + 1, n))
+    applied = np.zeros((steps + 1, n))
+    if record is not None:
+        record.update(q=true_q, v=true_v, torque=applied)
     model, data = plant.model, plant.model.createData()
     q, v = x0[:n].copy(), x0[n:].copy()
     controller.start_trial()
@@ -236,6 +246,7 @@ def run_digital_trial(
         if i == steps:
             break
         tau = np.clip(commands[i - da], -limit, limit) if i >= da else np.zeros(n)
+        applied[i] = tau
         base = 2 * i * sub
         for s in range(sub):
             k = base + 2 * s

@@ -156,8 +156,21 @@ def simulate_trial(
     if u_memory.shape != (steps + 1, n):
         raise ShapeError(f"u_memory must have shape ({steps + 1}, {n}), got {u_memory.shape}")
     if digital is not None:
-        return _run_digital(robot, reference, surface, law, x0, u_memory, grid, digital, plant, disturbance,
-                            divergence_bound, trial_index, engine)
+        return _run_digital(
+            robot,
+            reference,
+            surface,
+            law,
+            x0,
+            u_memory,
+            grid,
+            digital,
+            plant,
+            disturbance,
+            divergence_bound,
+            trial_index,
+            engine,
+        )
     if plant is not None and plant is not robot:
         raise ParameterError("a plant other than the model runs in digital mode only (pass digital=DigitalSettings())")
 

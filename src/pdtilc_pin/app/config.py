@@ -23,9 +23,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ..controller import ACCELERATION_ESTIMATES, DEFAULT_CUTOFF_HZ
 from ..exceptions import ConfigError
 from ..laws import LAWS, PDTypeILC, get_law
 from ..laws.base import ParamSpec
+from ..sampled import DEFAULT_SUBSTEPS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -186,6 +188,20 @@ class ExperimentConfig:
     out: str | None = None
     html: bool = False
     source_file: str | None = field(default=None, compare=False)
+    mode: str = "ideal"
+    period: float = 1e-3
+    substeps: int = DEFAULT_SUBSTEPS
+    noise_q: float = 0.0
+    noise_v: float = 0.0
+    encoder_counts: int = 0
+    sensor_delay: int = 0
+    acceleration: str = "difference"
+    cutoff: float = DEFAULT_CUTOFF_HZ
+    torque_limit: tuple[float, ...] | str | None = None
+    actuator_delay: int = 0
+    payload: float = 0.0
+    mass_scale: float = 1.0
+    nonrepetitive: float = 0.0
 
     def robot_source(self) -> str:
         """The robot source, with a relative URDF path resolved against the config file."""
@@ -221,8 +237,13 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "law": ("type", *dict.fromkeys(k for cls in LAWS.values() for k in cls.config_keys), *LAWS),
     "run": ("trials", "duration", "dt", "seed", "engine"),
     "initial_state": ("mode", "position_fraction", "velocity_fraction", "spread", "states"),
-    "disturbance": ("type", "amplitude", "omega", "offset"),
+    "disturbance": ("type", "amplitude", "omega", "offset", "nonrepetitive"),
     "output": ("dir", "html"),
+    "controller": ("mode", "period"),
+    "simulation": ("substeps",),
+    "sensors": ("noise_q", "noise_v", "encoder_counts", "delay", "acceleration", "cutoff"),
+    "actuators": ("torque_limit", "delay"),
+    "plant": ("payload", "mass_scale"),
 }
 
 
@@ -303,8 +324,44 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         html=out.boolean("html", False),
         source_file=source_file,
     )
+    config = replace(config, **_parse_digital(s))
     _check_consistency(config)
     return config
+
+
+def _parse_digital(s: dict[str, _Section]) -> dict[str, Any]:
+    """[controller], [simulation], [sensors], [actuators], [plant] and disturbance.nonrepetitive."""
+    ctl, sim, sen, act, plant, dist = (
+        s[k] for k in ("controller", "simulation", "sensors", "actuators", "plant", "disturbance")
+    )
+    period = ctl.number("period", 1e-3, lo=0.0, hi=0.1, lo_open=True)
+    assert period is not None
+    limit: tuple[float, ...] | str | None = None
+    if act.has("torque_limit"):
+        raw = act.table["torque_limit"]
+        if raw == "none":
+            limit = "none"
+        else:
+            limit = act.floats("torque_limit")
+            if limit is not None and min(limit) <= 0:
+                raise ConfigError(f"actuators.torque_limit must be > 0 [N·m] (or 'none'), got {raw!r}")
+    cutoff = sen.number("cutoff", DEFAULT_CUTOFF_HZ, lo=0.0, lo_open=True, hi=0.5 / period, hi_open=True)
+    return {
+        "mode": ctl.string("mode", "ideal", choices=("ideal", "digital")),
+        "period": period,
+        "substeps": sim.integer("substeps", DEFAULT_SUBSTEPS, lo=1),
+        "noise_q": sen.number("noise_q", 0.0, lo=0.0),
+        "noise_v": sen.number("noise_v", 0.0, lo=0.0),
+        "encoder_counts": sen.integer("encoder_counts", 0, lo=0),
+        "sensor_delay": sen.integer("delay", 0, lo=0),
+        "acceleration": sen.string("acceleration", "difference", choices=ACCELERATION_ESTIMATES),
+        "cutoff": cutoff,
+        "torque_limit": limit,
+        "actuator_delay": act.integer("delay", 0, lo=0),
+        "payload": plant.number("payload", 0.0, lo=0.0),
+        "mass_scale": plant.number("mass_scale", 1.0, lo=0.0, lo_open=True),
+        "nonrepetitive": dist.number("nonrepetitive", 0.0, lo=0.0),
+    }
 
 
 def _check_consistency(c: ExperimentConfig) -> None:
@@ -326,6 +383,13 @@ def _check_consistency(c: ExperimentConfig) -> None:
     steps = c.duration / c.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ConfigError(f"run.duration = {c.duration!r} s must be a whole number of run.dt = {c.dt!r} s steps")
+    periods = c.duration / c.period
+    if c.mode == "digital" and abs(periods - round(periods)) > 1e-9 * max(1.0, periods):
+        raise ConfigError(
+            f"run.duration = {c.duration!r} s must be a whole number of controller.period = {c.period!r} s"
+        )
+    if c.mode == "digital" and c.engine == "compiled":
+        raise ConfigError("run.engine = 'compiled' has no digital mode yet: use 'auto' or 'python'")
 
 
 def _law_value(section: _Section, key: str, spec: ParamSpec) -> Any:

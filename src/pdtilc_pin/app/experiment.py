@@ -10,12 +10,13 @@ import numpy as np
 
 from ..defaults import default_initial_states, default_reference
 from ..disturbance import SinusoidDisturbance, paper_disturbance
-from ..exceptions import ConfigError, ShapeError
+from ..exceptions import ConfigError, PdtilcError, ShapeError
 from ..laws import LawContext, LearningLaw, law_from_params
 from ..learning import ProgressPrinter, paper_initial_states, run_ilc
 from ..reference import SinusoidReference, sample_reference
 from ..results import ILCResult
 from ..robot import Robot, load_robot
+from ..sampled import DigitalSettings, plant_robot
 from ..surface import PredefinedTimeSurface
 from .config import ExperimentConfig
 from .plots import write_figures
@@ -38,6 +39,8 @@ class Experiment:
     initial_states: np.ndarray
     disturbance: Callable[..., object] | None
     notes: list[str] = field(default_factory=list)
+    digital: DigitalSettings | None = None
+    plant: Robot | None = None
 
 
 def _per_joint(values: tuple[float, ...] | None, n: int, key: str) -> np.ndarray | None:
@@ -94,7 +97,9 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             seed=c.seed,
         )
 
-    ctx = LawContext(robot, _visited_configurations(reference, x0, c.duration), dt=c.dt)
+    ctx = LawContext(
+        robot, _visited_configurations(reference, x0, c.duration), dt=c.period if c.mode == "digital" else c.dt
+    )
     law = law_from_params(c.law_type, c.law_params, ctx, path=c.law_path)
     if law.n != n:
         raise ConfigError(f"{c.law_path}: the gains are sized for {law.n} joints; the robot has {n}")
@@ -114,7 +119,48 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             raise ConfigError(f"disturbance: {err}") from err
     else:
         disturbance = None
-    return Experiment(c, robot, reference, surface, law, x0, disturbance, notes)
+    digital, plant = _digital_setup(c, robot, notes)
+    return Experiment(c, robot, reference, surface, law, x0, disturbance, notes, digital, plant)
+
+
+def _digital_setup(c: ExperimentConfig, robot: Robot, notes: list[str]) -> tuple[DigitalSettings | None, Robot | None]:
+    """The digital mode's settings and plant (None, None in ideal mode)."""
+    if c.mode != "digital":
+        return None, None
+    n = robot.nv
+    if c.torque_limit is None:
+        effort = robot.effort_limits
+        limit = None if np.all(np.isinf(effort)) else tuple(float(x) for x in effort)
+    elif c.torque_limit == "none":
+        limit = None
+    else:
+        values = _per_joint(tuple(c.torque_limit), n, "actuators.torque_limit")
+        assert values is not None
+        limit = tuple(float(x) for x in values)
+    try:
+        digital = DigitalSettings(
+            period=c.period,
+            substeps=c.substeps,
+            noise_q=c.noise_q,
+            noise_v=c.noise_v,
+            encoder_counts=c.encoder_counts,
+            sensor_delay=c.sensor_delay,
+            acceleration=c.acceleration,
+            cutoff=c.cutoff,
+            torque_limit=limit,
+            actuator_delay=c.actuator_delay,
+            nonrepetitive=c.nonrepetitive,
+            seed=c.seed,
+        )
+        plant = plant_robot(robot, payload=c.payload, mass_scale=c.mass_scale)
+    except PdtilcError as err:
+        raise ConfigError(str(err)) from err
+    notes.append(
+        f"digital mode: Tc = {c.period:g} s, {c.substeps} plant RK4 steps per period, torque limit "
+        f"{'none' if limit is None else [round(x, 4) for x in limit]} N·m, plant mass {plant.total_mass:.4g} kg "
+        f"(model {robot.total_mass:.4g} kg)"
+    )
+    return digital, plant
 
 
 def _visited_configurations(reference: SinusoidReference, x0: np.ndarray, duration: float) -> np.ndarray:
@@ -145,6 +191,8 @@ def run_experiment(
         disturbance=exp.disturbance,
         progress=progress,
         engine=config.engine,
+        digital=exp.digital,
+        plant=exp.plant,
     )
     result.meta["seed"] = config.seed
     result.meta["config"] = config.source_file

@@ -45,6 +45,7 @@ DEFAULT_LOOP_GAIN = 0.3
 """Default Tc·max μs: below 2·sin(π/10) ≈ 0.618, the bound for 2 periods of delay."""
 DEFAULT_Q_FILTER_HZ = 10.0
 """Default cutoff of the Q-filter [Hz]: the memory must not integrate noise."""
+DEFAULT_Q_FILTER = QFilter(DEFAULT_Q_FILTER_HZ)
 
 
 def sampled_loop_bound(delay: int) -> float:
@@ -67,6 +68,7 @@ class RealisablePTILC(LearningLaw):
     Config (``[law] type = "realisable"``): ``Ks`` (or ``loop_gain`` = Tc·max eig(M⁻¹·Ks), default
     0.3, with Ks ∝ diag max M_ii), ``Ka`` (default 0), ``gamma`` (default 1), ``q_filter`` [Hz]
     (default 10), ``q_order``.
+
     """
 
     name = "realisable"
@@ -88,7 +90,7 @@ class RealisablePTILC(LearningLaw):
         Ka: Any = None,
         *,
         gamma: float = DEFAULT_GAMMA,
-        q_filter: QFilter | None = QFilter(DEFAULT_Q_FILTER_HZ),
+        q_filter: QFilter | None = DEFAULT_Q_FILTER,
     ) -> None:
         n = robot.nv
         self.Ks = gain_matrix(Ks, "Ks", n=n)
@@ -98,9 +100,8 @@ class RealisablePTILC(LearningLaw):
         super().__init__(n, q_filter)
         self.robot, self.gamma = robot, float(gamma)
         self._data = robot.model.createData()
-        terms = FeedbackForm.zeros(n)
-        terms.update(Gs=-self.Ks, Gr=-self.Ka, K=-self.Ka)
-        self._form = FeedbackForm(**terms)
+        zero = np.zeros((n, n))
+        self._form = FeedbackForm(Gs=-self.Ks, Gr=-self.Ka, Gp=zero, Gd=zero, K=-self.Ka, Cp=zero, Cd=zero)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> RealisablePTILC:
