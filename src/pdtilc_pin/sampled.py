@@ -20,11 +20,12 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
+from . import kernel
 from .controller import DEFAULT_CUTOFF_HZ, Controller
 from .disturbance import depends_on_state, sample_disturbance
 from .exceptions import DivergenceError, ParameterError, ShapeError
@@ -219,12 +220,7 @@ def run_digital_trial(
         raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
     if noise.q.shape != (steps + 1, n):
         raise ShapeError(f"trial noise has shape {noise.q.shape}; expected {(steps + 1, n)}")
-    if disturbance is not None and depends_on_state(disturbance):
-        raise ParameterError("the digital mode takes time-only disturbances d(t), not d(t, q, v)")
-    stage_t = np.arange(2 * steps * sub + 1) * (0.5 * h)
-    d = noise.disturbance(stage_t)
-    if disturbance is not None:
-        d = d + sample_disturbance(disturbance, stage_t, n)
+    d = stage_disturbance(settings, noise, disturbance, steps, tc, n)
     limit = controller.torque_limit
     step_q = 2.0 * math.pi / settings.encoder_counts if settings.encoder_counts else 0.0
     ds, da = settings.sensor_delay, settings.actuator_delay
@@ -263,14 +259,125 @@ def run_digital_trial(
             not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
             or max(np.abs(q).max(), np.abs(v).max()) > divergence_bound
         ):
-            t_fail = (i + 1) * tc
-            why = digital_instability(controller.law, controller.robot, true_q[0], tc)
             controller.abort_trial()
-            raise DivergenceError(
-                f"trial {trial_index} diverged in digital mode at t = {t_fail:.6g} s ({i + 1} control periods): "
-                f"max |q| = {np.abs(q).max():.3g} rad, max |q̇| = {np.abs(v).max():.3g} rad/s "
-                f"(bound {divergence_bound:g}){why}",
-                trial=trial_index,
-                time=float(t_fail),
-            )
-    return controller.finish_trial()
+            raise _diverged(controller, trial_index, i + 1, q, v, true_q[0], divergence_bound)
+    trial = controller.finish_trial()
+    trial.x0 = x0.copy()
+    return trial
+
+
+def stage_disturbance(
+    settings: DigitalSettings,
+    noise: TrialNoise,
+    disturbance: Callable[..., object] | None,
+    steps: int,
+    period: float,
+    n: int,
+) -> np.ndarray:
+    """d(t) + d_nr(t) [N·m] at the plant's RK4 stage times j·h/2, h = Tc/substeps (2·N·substeps + 1 rows)."""
+    if disturbance is not None and depends_on_state(disturbance):
+        raise ParameterError("the digital mode takes time-only disturbances d(t), not d(t, q, v)")
+    h = period / settings.substeps
+    stage_t = np.arange(2 * steps * settings.substeps + 1) * (0.5 * h)
+    d = noise.disturbance(stage_t)
+    if disturbance is not None:
+        d = d + sample_disturbance(disturbance, stage_t, n)
+    return np.asarray(d, dtype=float)
+
+
+def _diverged(
+    controller: Controller, trial_index: int, periods: int, q: np.ndarray, v: np.ndarray, q0: np.ndarray, bound: float
+) -> DivergenceError:
+    t_fail = periods * controller.period
+    why = digital_instability(controller.law, controller.robot, q0, controller.period)
+    return DivergenceError(
+        f"trial {trial_index} diverged in digital mode at t = {t_fail:.6g} s ({periods} control periods): "
+        f"max |q| = {np.abs(q).max():.3g} rad, max |q̇| = {np.abs(v).max():.3g} rad/s "
+        f"(bound {bound:g}; non-finite counts too){why}",
+        trial=trial_index,
+        time=float(t_fail),
+    )
+
+
+def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot) -> str:
+    """The empty string when the compiled kernel can run this digital trial, else why not."""
+    if lib is None:
+        return kernel.kernel_status()
+    if not hasattr(lib.Kernel, "run_digital"):
+        return "the compiled kernel predates the digital mode (rebuild it)"
+    if law.form() is None:
+        return f"the law {type(law).__qualname__} has no generic feedback form"
+    if not (kernel.supports_model(robot.model) and kernel.supports_model(plant.model)):
+        return "the model has a joint type the kernel does not know"
+    return ""
+
+
+def run_digital_trial_compiled(
+    lib: Any,
+    plant: Robot,
+    controller: Controller,
+    x0: np.ndarray,
+    settings: DigitalSettings,
+    noise: TrialNoise,
+    *,
+    disturbance: Callable[..., object] | None = None,
+    divergence_bound: float = 1.0e4,
+    trial_index: int = 1,
+    record: dict[str, np.ndarray] | None = None,
+) -> Trial:
+    """:func:`run_digital_trial` in the compiled kernel: the same trial, the controller's step in C++."""
+    from .simulate import Trial, _rho_along
+
+    n, steps, tc = plant.nv, controller.grid.steps, controller.period
+    form = controller.law.form()
+    assert form is not None
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    if x0.shape != (2 * n,):
+        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
+    sf = controller.surface
+    k = kernel.build_kernel(lib, controller.robot.model)
+    arrays = kernel.model_arrays(plant.model)
+    arrays.pop("njoints")
+    k.set_plant(**arrays)
+    status, fail_time, out = k.run_digital(
+        controller._qd,
+        controller._vd,
+        controller._ad,
+        controller._decay,
+        np.ascontiguousarray(controller.memory, dtype=float),
+        stage_disturbance(settings, noise, disturbance, steps, tc, n),
+        noise.q,
+        noise.v,
+        **form.matrices(),
+        model_term=form.model,
+        surface=(sf.c, sf.a, sf.b, sf.lam, sf.alpha, sf.eps),
+        x0=x0,
+        steps=steps,
+        dt=tc,
+        substeps=settings.substeps,
+        sensor_delay=settings.sensor_delay,
+        actuator_delay=settings.actuator_delay,
+        encoder_step=2.0 * math.pi / settings.encoder_counts if settings.encoder_counts else 0.0,
+        filtered=controller.acceleration == "filtered",
+        beta=controller._beta,
+        limit=controller.torque_limit,
+        bound=divergence_bound,
+    )
+    if record is not None:
+        record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
+    if status == 1:
+        i = int(round(fail_time / tc))
+        raise _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound)
+    if status == 3:
+        raise DivergenceError(
+            f"trial {trial_index}: the controller's torque turned non-finite at t = {fail_time:.6g} s",
+            trial=trial_index,
+            time=float(fail_time),
+        )
+    if status != 0:
+        raise DivergenceError(
+            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
+        )
+    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
+    rho = _rho_along(controller.law, out["mass"])
+    return Trial(t=controller.grid.times, rho=rho, x0=x0.copy(), s0=np.array(out["s0"]), **{m: out[m] for m in names})

@@ -219,19 +219,35 @@ def _run_digital(
     engine: str,
 ) -> Trial:
     """The digital mode: the controller every period against the plant (numpy engine)."""
-    from .sampled import draw_trial_noise, run_digital_trial
+    from .sampled import compiled_digital, draw_trial_noise, run_digital_trial, run_digital_trial_compiled
 
     if abs(grid.dt - digital.period) > 1e-12 * digital.period:
         raise ParameterError(f"digital mode runs on the control grid: dt = {grid.dt!r} s must equal the period")
-    if engine == "compiled":
-        raise ParameterError("engine='compiled' cannot run this trial: the kernel has no digital mode yet")
     if plant is not None and plant.nv != robot.nv:
         raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
+    plant = plant if plant is not None else robot
     ctrl = digital.controller(robot, reference, surface, law, grid.duration)
     ctrl.memory = np.array(u_memory, dtype=float)
     noise = draw_trial_noise(digital, grid.steps + 1, robot.nv, trial_index)
+    if engine != "python":
+        lib = kernel.load_kernel()
+        why_not = compiled_digital(lib, law, robot, plant)
+        if not why_not:
+            return run_digital_trial_compiled(
+                lib,
+                plant,
+                ctrl,
+                x0,
+                digital,
+                noise,
+                disturbance=disturbance,
+                divergence_bound=bound,
+                trial_index=trial_index,
+            )
+        if engine == "compiled":
+            raise ParameterError(f"engine='compiled' cannot run this digital trial: {why_not}")
     return run_digital_trial(
-        plant if plant is not None else robot,
+        plant,
         ctrl,
         x0,
         digital,

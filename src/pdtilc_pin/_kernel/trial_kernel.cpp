@@ -10,6 +10,12 @@
 // samples (for ρ). A full K falls back to crba + nonLinearEffects + LU.
 // Bound with pybind11: arguments are typed and shape-checked, and the GIL is released
 // while a trial runs.
+//
+// run_digital is the digital mode (the C++ twin of pdtilc_pin/sampled.py and controller.py):
+// every period Tc the controller reads quantised, noisy, delayed measurements, estimates q̈
+// by a backward difference of q̇ (optionally low-passed), evaluates the same generic form on
+// the controller's model (model_), saturates, and the plant (plant_model_, set_plant) is
+// integrated with RK4 `substeps` times per period under the held, actuator-delayed torque.
 
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
@@ -125,6 +131,74 @@ class Kernel {
 
   int nv() const { return model_.nv; }
 
+  // The plant of the digital mode (default: the controller's model).
+  void set_plant(const IntArray& parents, const IntArray& types, const Array& axes, const Array& placements,
+                 const Array& inertias, const Array& gravity) {
+    plant_model_ = build_model(parents, types, axes, placements, inertias, gravity);
+    if (plant_model_.nv != model_.nv) throw std::invalid_argument("the plant must have as many joints as the model");
+    plant_data_ = Data(plant_model_);
+  }
+
+  // One trial of the digital mode. Returns (status, fail_time, outputs): status 0 done,
+  // 1 the plant diverged at fail_time, 3 the torque turned non-finite at fail_time.
+  py::tuple run_digital(const Array& qd_a, const Array& vd_a, const Array& ad_a, const Array& decay_a,
+                        const Array& memory_a, const Array& d_stage_a, const Array& noise_q_a,
+                        const Array& noise_v_a, const Array& Gs, const Array& Gr, const Array& Gp,
+                        const Array& Gd, const Array& K, const Array& Cp, const Array& Cd, bool model_term,
+                        py::tuple surface, const Array& x0_a, int steps, double dt, int substeps,
+                        int sensor_delay, int actuator_delay, double encoder_step, bool filtered, double beta,
+                        const Array& limit_a, double bound) {
+    const int n = model_.nv;
+    if (steps < 1 || substeps < 1 || sensor_delay < 0 || actuator_delay < 0)
+      throw std::invalid_argument("kernel arguments steps, substeps must be >= 1 and the delays >= 0");
+    const py::ssize_t rows = steps + 1;
+    const py::ssize_t stages = 2 * static_cast<py::ssize_t>(steps) * substeps + 1;
+    DigitalInputs in;
+    in.qd = checked(qd_a, {rows, n}, "qd");
+    in.vd = checked(vd_a, {rows, n}, "vd");
+    in.ad = checked(ad_a, {rows, n}, "ad");
+    in.decay = checked(decay_a, {rows}, "decay");
+    in.memory = checked(memory_a, {rows, n}, "memory");
+    in.d_stage = checked(d_stage_a, {stages, n}, "d_stage");
+    in.noise_q = checked(noise_q_a, {rows, n}, "noise_q");
+    in.noise_v = checked(noise_v_a, {rows, n}, "noise_v");
+    in.x0 = checked(x0_a, {2 * n}, "x0");
+    in.limit = checked(limit_a, {n}, "limit");
+    in.steps = steps;
+    in.substeps = substeps;
+    in.sensor_delay = sensor_delay;
+    in.actuator_delay = actuator_delay;
+    in.dt = dt;
+    in.encoder_step = encoder_step;
+    in.filtered = filtered;
+    in.beta = beta;
+    in.bound = bound;
+    const Form f = make_form(Gs, Gr, Gp, Gd, K, Cp, Cd, model_term, n);
+    const Surface sf = make_surface(surface);
+
+    std::vector<Array> out;
+    for (int i = 0; i < 11; ++i) out.emplace_back(Array({rows, static_cast<py::ssize_t>(n)}));
+    Array mass({rows, static_cast<py::ssize_t>(n), static_cast<py::ssize_t>(n)});
+    Array s0_a({static_cast<py::ssize_t>(n)});
+    std::vector<double*> o;
+    for (auto& a : out) o.push_back(a.mutable_data());
+    for (double* a : o) std::fill(a, a + rows * n, 0.0);
+    double* M_out = mass.mutable_data();
+    std::fill(M_out, M_out + rows * n * n, 0.0);
+    int status = 0;
+    double fail_time = 0.0;
+    {
+      py::gil_scoped_release release;
+      status = digital_loop(f, sf, in, o, M_out, s0_a.mutable_data(), fail_time);
+    }
+    py::dict arrays;
+    const char* keys[] = {"q", "v", "qdd", "u", "e", "edot", "s", "sdot", "q_true", "v_true", "torque"};
+    for (int i = 0; i < 11; ++i) arrays[keys[i]] = out[i];
+    arrays["mass"] = mass;
+    arrays["s0"] = s0_a;
+    return py::make_tuple(status, fail_time, arrays);
+  }
+
   // One trial of the ideal (exact algebraic loop) mode. Returns (status, fail_time, outputs):
   // status 0 done, 1 diverged at fail_time, 2 M − K singular at fail_time.
   py::tuple run_ideal(const Array& qd_a, const Array& vd_a, const Array& ad_a, const Array& decay_a,
@@ -141,23 +215,8 @@ class Kernel {
     const double* u_half = checked(u_half_a, {half, n}, "u_half");
     const double* d_half = checked(d_half_a, {half, n}, "d_half");
     const double* x0 = checked(x0_a, {2 * n}, "x0");
-    Form f;
-    const std::vector<std::pair<const Array*, Mat*>> mats = {{&Gs, &f.Gs}, {&Gr, &f.Gr}, {&Gp, &f.Gp}, {&Gd, &f.Gd},
-                                                             {&K, &f.K},   {&Cp, &f.Cp}, {&Cd, &f.Cd}};
-    const char* names[] = {"Gs", "Gr", "Gp", "Gd", "K", "Cp", "Cd"};
-    for (size_t i = 0; i < mats.size(); ++i)
-      *mats[i].second = Eigen::Map<const RowMat>(checked(*mats[i].first, {n, n}, names[i]), n, n);
-    f.model_term = model_term;
-    f.use_s = !is_zero(f.Gs);
-    f.use_r = !is_zero(f.Gr);
-    f.use_p = !is_zero(f.Gp);
-    f.use_d = !is_zero(f.Gd);
-    f.use_k = !is_zero(f.K);
-    f.diag_k = is_diagonal(f.K);
-    if (py::len(surface) != 6) throw std::invalid_argument("kernel argument surface must be (c, a, b, lam, alpha, eps)");
-    const double eps = surface[5].cast<double>(), lam = surface[3].cast<double>();
-    const Surface sf{surface[0].cast<double>(), surface[1].cast<double>(), surface[2].cast<double>(), lam,
-                     surface[4].cast<double>(), std::pow(eps, lam)};
+    const Form f = make_form(Gs, Gr, Gp, Gd, K, Cp, Cd, model_term, n);
+    const Surface sf = make_surface(surface);
 
     const py::ssize_t rows = steps + 1;
     std::vector<Array> out;
@@ -201,6 +260,146 @@ class Kernel {
  private:
   Model model_, solve_model_;
   Data data_, solve_data_;
+  Model plant_model_ = model_;
+  Data plant_data_ = Data(model_);
+
+  struct DigitalInputs {
+    const double *qd, *vd, *ad, *decay, *memory, *d_stage, *noise_q, *noise_v, *x0, *limit;
+    int steps, substeps, sensor_delay, actuator_delay;
+    double dt, encoder_step, beta, bound;
+    bool filtered;
+  };
+
+  static Form make_form(const Array& Gs, const Array& Gr, const Array& Gp, const Array& Gd, const Array& K,
+                        const Array& Cp, const Array& Cd, bool model_term, int n) {
+    Form f;
+    const std::vector<std::pair<const Array*, Mat*>> mats = {{&Gs, &f.Gs}, {&Gr, &f.Gr}, {&Gp, &f.Gp}, {&Gd, &f.Gd},
+                                                             {&K, &f.K},   {&Cp, &f.Cp}, {&Cd, &f.Cd}};
+    const char* names[] = {"Gs", "Gr", "Gp", "Gd", "K", "Cp", "Cd"};
+    for (size_t i = 0; i < mats.size(); ++i)
+      *mats[i].second = Eigen::Map<const RowMat>(checked(*mats[i].first, {n, n}, names[i]), n, n);
+    f.model_term = model_term;
+    f.use_s = !is_zero(f.Gs);
+    f.use_r = !is_zero(f.Gr);
+    f.use_p = !is_zero(f.Gp);
+    f.use_d = !is_zero(f.Gd);
+    f.use_k = !is_zero(f.K);
+    f.diag_k = is_diagonal(f.K);
+    return f;
+  }
+
+  static Surface make_surface(const py::tuple& surface) {
+    if (py::len(surface) != 6) throw std::invalid_argument("kernel argument surface must be (c, a, b, lam, alpha, eps)");
+    const double eps = surface[5].cast<double>(), lam = surface[3].cast<double>();
+    return Surface{surface[0].cast<double>(), surface[1].cast<double>(), surface[2].cast<double>(), lam,
+                   surface[4].cast<double>(), std::pow(eps, lam)};
+  }
+
+  int digital_loop(const Form& f, const Surface& sf, const DigitalInputs& in, const std::vector<double*>& o,
+                   double* M_out, double* s0_out, double& fail_time) {
+    const int n = model_.nv, steps = in.steps, sub = in.substeps;
+    const double dt = in.dt, h = dt / sub;
+    Vec q = Eigen::Map<const Vec>(in.x0, n), v = Eigen::Map<const Vec>(in.x0 + n, n);
+    Vec qm(n), vm(n), e(n), ed(n), s(n), rest(n), a(n), a_prev = Vec::Zero(n), v_prev = Vec::Zero(n), s0(n);
+    Vec u(n), aref(n), tau(n), rhs(n), a1(n), a2(n), a3(n), a4(n), v2(n), v3(n), v4(n);
+    double* tq = o[8];
+    double* tv = o[9];
+    for (int i = 0; i <= steps; ++i) {
+      const long row = static_cast<long>(i) * n;
+      for (int j = 0; j < n; ++j) { tq[row + j] = q[j]; tv[row + j] = v[j]; }
+      // Sensors: the state ds samples ago, quantised, plus noise.
+      const long src = static_cast<long>(std::max(i - in.sensor_delay, 0)) * n;
+      for (int j = 0; j < n; ++j) {
+        double qj = tq[src + j];
+        if (in.encoder_step > 0.0) qj = std::nearbyint(qj / in.encoder_step) * in.encoder_step;
+        qm[j] = qj + in.noise_q[row + j];
+        vm[j] = tv[src + j] + in.noise_v[row + j];
+      }
+      // The controller's step (controller.py: Controller.step).
+      for (int j = 0; j < n; ++j) {
+        e[j] = qm[j] - in.qd[row + j];
+        ed[j] = vm[j] - in.vd[row + j];
+      }
+      if (i == 0) {
+        for (int j = 0; j < n; ++j) {
+          double phi0, dphi0;
+          sf.phi(e[j], phi0, dphi0);
+          s0[j] = ed[j] + phi0;
+          s0_out[j] = s0[j];
+        }
+        a.setZero();
+      } else {
+        for (int j = 0; j < n; ++j) {
+          const double raw = (vm[j] - v_prev[j]) / dt;
+          a[j] = in.filtered ? a_prev[j] + in.beta * (raw - a_prev[j]) : raw;
+        }
+      }
+      a_prev = a;
+      v_prev = vm;
+      for (int j = 0; j < n; ++j) {
+        double phi, dphi;
+        sf.phi(e[j], phi, dphi);
+        const double w = s0[j] * in.decay[i];
+        s[j] = ed[j] + phi - w;
+        rest[j] = -in.ad[row + j] + dphi * ed[j] + sf.alpha * w;
+      }
+      u = Eigen::Map<const Vec>(in.memory + row, n);
+      if (f.use_s) u.noalias() += f.Gs * s;
+      if (f.use_r) u.noalias() += f.Gr * rest;
+      if (f.use_p) u.noalias() += f.Gp * e;
+      if (f.use_d) u.noalias() += f.Gd * ed;
+      if (f.model_term) {
+        aref = Eigen::Map<const Vec>(in.ad + row, n);
+        aref.noalias() += f.Cp * e;
+        aref.noalias() += f.Cd * ed;
+        u += pinocchio::rnea(model_, data_, qm, vm, aref);
+      }
+      if (f.use_k) u.noalias() += f.K * a;
+      pinocchio::crba(model_, data_, qm);
+      data_.M.triangularView<Eigen::StrictlyLower>() = data_.M.transpose();
+      Eigen::Map<Mat>(M_out + static_cast<long>(i) * n * n, n, n) = data_.M;
+      if (!u.allFinite()) { fail_time = i * dt; return 3; }
+      for (int j = 0; j < n; ++j) u[j] = std::min(std::max(u[j], -in.limit[j]), in.limit[j]);
+      const double* rec[] = {qm.data(), vm.data(), a.data(), u.data(), e.data(), ed.data(), s.data()};
+      for (int k = 0; k < 7; ++k)
+        for (int j = 0; j < n; ++j) o[k][row + j] = rec[k][j];
+      for (int j = 0; j < n; ++j) o[7][row + j] = rest[j] + a[j];
+      if (i == steps) break;
+      // The actuators: the command da periods ago, saturated, held over the period.
+      if (i >= in.actuator_delay) {
+        const long crow = static_cast<long>(i - in.actuator_delay) * n;
+        for (int j = 0; j < n; ++j) tau[j] = std::min(std::max(o[3][crow + j], -in.limit[j]), in.limit[j]);
+      } else {
+        tau.setZero();
+      }
+      for (int j = 0; j < n; ++j) o[10][row + j] = tau[j];
+      // The plant: RK4 substeps under τ + d at the stage times.
+      for (int k = 0; k < sub; ++k) {
+        const long st = (2L * i * sub + 2L * k) * n;
+        const Eigen::Map<const Vec> d0(in.d_stage + st, n), d1(in.d_stage + st + n, n), d2(in.d_stage + st + 2 * n, n);
+        rhs = tau + d0;
+        a1 = pinocchio::aba(plant_model_, plant_data_, q, v, rhs);
+        v2 = v + 0.5 * h * a1;
+        rhs = tau + d1;
+        a2 = pinocchio::aba(plant_model_, plant_data_, Vec(q + 0.5 * h * v), v2, rhs);
+        v3 = v + 0.5 * h * a2;
+        a3 = pinocchio::aba(plant_model_, plant_data_, Vec(q + 0.5 * h * v2), v3, rhs);
+        v4 = v + h * a3;
+        rhs = tau + d2;
+        a4 = pinocchio::aba(plant_model_, plant_data_, Vec(q + h * v3), v4, rhs);
+        q = q + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4);
+        v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4);
+      }
+      const double qmax = q.cwiseAbs().maxCoeff(), vmax = v.cwiseAbs().maxCoeff();
+      if (!std::isfinite(qmax) || !std::isfinite(vmax) || qmax > in.bound || vmax > in.bound) {
+        fail_time = (i + 1) * dt;
+        const long next = static_cast<long>(i + 1) * n;
+        for (int j = 0; j < n; ++j) { tq[next + j] = q[j]; tv[next + j] = v[j]; }
+        return 1;
+      }
+    }
+    return 0;
+  }
 
   int loop(const Form& f, const Surface& sf, const double* qd, const double* vd, const double* ad, const double* decay,
            const double* u_half, const double* d_half, const double* x0, int steps, double dt, double bound,
@@ -322,5 +521,13 @@ PYBIND11_MODULE(_trial_kernel, m) {
            py::arg("u_half"), py::arg("d_half"), py::arg("Gs"), py::arg("Gr"), py::arg("Gp"), py::arg("Gd"),
            py::arg("K"), py::arg("Cp"), py::arg("Cd"), py::arg("model_term"), py::arg("surface"), py::arg("x0"),
            py::arg("steps"), py::arg("dt"), py::arg("bound"))
+      .def("set_plant", &Kernel::set_plant, py::arg("parents"), py::arg("types"), py::arg("axes"),
+           py::arg("placements"), py::arg("inertias"), py::arg("gravity"))
+      .def("run_digital", &Kernel::run_digital, py::arg("qd"), py::arg("vd"), py::arg("ad"), py::arg("decay"),
+           py::arg("memory"), py::arg("d_stage"), py::arg("noise_q"), py::arg("noise_v"), py::arg("Gs"),
+           py::arg("Gr"), py::arg("Gp"), py::arg("Gd"), py::arg("K"), py::arg("Cp"), py::arg("Cd"),
+           py::arg("model_term"), py::arg("surface"), py::arg("x0"), py::arg("steps"), py::arg("dt"),
+           py::arg("substeps"), py::arg("sensor_delay"), py::arg("actuator_delay"), py::arg("encoder_step"),
+           py::arg("filtered"), py::arg("beta"), py::arg("limit"), py::arg("bound"))
       .def("bare_calls", &Kernel::bare_calls, py::arg("q"), py::arg("v"), py::arg("reps"));
 }

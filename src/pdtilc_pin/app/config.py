@@ -388,8 +388,6 @@ def _check_consistency(c: ExperimentConfig) -> None:
         raise ConfigError(
             f"run.duration = {c.duration!r} s must be a whole number of controller.period = {c.period!r} s"
         )
-    if c.mode == "digital" and c.engine == "compiled":
-        raise ConfigError("run.engine = 'compiled' has no digital mode yet: use 'auto' or 'python'")
 
 
 def _law_value(section: _Section, key: str, spec: ParamSpec) -> Any:

@@ -131,7 +131,7 @@ def _digital_setup(c: ExperimentConfig, robot: Robot, notes: list[str]) -> tuple
     if c.torque_limit is None:
         effort = robot.effort_limits
         limit = None if np.all(np.isinf(effort)) else tuple(float(x) for x in effort)
-    elif c.torque_limit == "none":
+    elif isinstance(c.torque_limit, str):
         limit = None
     else:
         values = _per_joint(tuple(c.torque_limit), n, "actuators.torque_limit")

@@ -7,11 +7,15 @@ and S(0) = 0, makes the q̈ feedback weak and stabilising, and takes the converg
 learning update instead, where the whole previous trial is known::
 
     inside trial k+1:   u = m_(k+1)(t) − Ks·S − Ka·Ṡ                  (Ṡ = q̈̂ + R; Ka = 0 by default)
-    between trials:     m_(k+1) = Q( m_k − γ·[(M̂(q_k) + Ka)·Ṡ_k + Ks·S_k] )
+    between trials:     m_(k+1) = Q( m_k − γ·[M̂(q_k)·ë_k + Ka·Ṡ_k + Ks·S_k] )
 
-with Ṡ_k the central difference of the stored S_k (non-causal, exact between trials), M̂ the
-controller's model and Q the zero-phase Q-filter. Convergence (the analogue of Theorem 3, with
-B = M⁻¹ of the plant): the memory error contracts when
+with ë_k, Ṡ_k central differences of the stored ė_k, S_k (non-causal, exact between trials), M̂
+the controller's model and Q the zero-phase Q-filter. The D-part acts on ë, not on Ṡ = ë + φ'(e)·ė
++ α·w: φ'(e) ~ |e|^(−λ) is unbounded near e = 0, and learning it makes the iteration unstable once
+the error is small (measured on UR5: from 1e-6 rad the error grew ×5 per trial). With γ = 1 and an
+exact model the update gives m_(k+1) = M(q_k)·q̈_d + h(q_k, q̇_k) − d, the inverse dynamics along
+trial k. Convergence (the analogue of Theorem 3, with B = M⁻¹ of the plant): the memory error
+contracts when
 
     ρ( I − γ·(M̂ + Ka)·(M + Ka)⁻¹ ) < 1     along the trajectory,
 
@@ -56,7 +60,7 @@ def sampled_loop_bound(delay: int) -> float:
 
 
 class RealisablePTILC(LearningLaw):
-    """Realisable predefined-time ILC: u = m − Ks·S − Ka·Ṡ; m_(k+1) = Q(m_k − γ·((M̂ + Ka)·Ṡ_k + Ks·S_k)).
+    """Realisable predefined-time ILC: u = m − Ks·S − Ka·Ṡ; m_(k+1) = Q(m_k − γ·(M̂·ë_k + Ka·Ṡ_k + Ks·S_k)).
 
     Args:
         robot: the controller's model (M̂ in the update).
@@ -137,16 +141,18 @@ class RealisablePTILC(LearningLaw):
         return self._form
 
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """m_k − γ·((M̂(q_k) + Ka)·Ṡ_k + Ks·S_k), Ṡ_k the central difference of the stored S_k."""
+        """m_k − γ·(M̂(q_k)·ë_k + Ka·Ṡ_k + Ks·S_k), ë_k and Ṡ_k central differences of the stored ė_k, S_k."""
         if memory.shape != trial.s.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.s.shape} differ in shape")
         dt = float(trial.t[1] - trial.t[0])
-        sdot = np.gradient(trial.s, dt, axis=0)
+        eddot = np.gradient(trial.edot, dt, axis=0)
+        corr = trial.s @ self.Ks.T
+        if np.any(self.Ka):
+            corr += np.gradient(trial.s, dt, axis=0) @ self.Ka.T
         model, data = self.robot.model, self._data
-        corr = sdot @ self.Ka.T + trial.s @ self.Ks.T
         for i, q in enumerate(trial.q):
             m = pin.crba(model, data, q)
-            corr[i] += (np.triu(m) + np.triu(m, 1).T) @ sdot[i]
+            corr[i] += (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
         return memory - self.gamma * corr
 
     def rho(self, minv: np.ndarray) -> np.ndarray:
