@@ -77,7 +77,8 @@ def test_controller_driven_step_by_step_reproduces_the_simulated_trial(two_link)
                 v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
             )
         trial = ctrl.end_trial()
-        for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot", "s0", "x0"):
+        np.testing.assert_array_equal(sim.trials[k - 1].x0, x0)  # the true initial state (the controller: measured)
+        for name in ("q", "v", "qdd", "u", "e", "edot", "s", "sdot", "s0"):
             np.testing.assert_allclose(
                 getattr(trial, name), getattr(sim.trials[k - 1], name), rtol=0, atol=1e-10, err_msg=name
             )
@@ -125,16 +126,24 @@ def test_noise_is_seeded_and_new_every_trial():
     assert np.all(np.abs(a.amplitude) <= 1.5)
 
 
-def test_the_paper_law_diverges_in_digital_mode_and_says_why(two_link):
+@pytest.mark.parametrize("check", [False, True])
+def test_the_paper_law_diverges_in_digital_mode_and_says_why(two_link, check):
+    """Simulated: it leaves the bound within a few periods; checked (the default): refused at once, same reason."""
     with pytest.raises(p.DivergenceError) as info:
         p.run_ilc(
-            two_link, REF, SURFACE, p.PDTypeILC.paper(), trials=3, duration=0.2, seed=0, digital=DigitalSettings()
+            two_link,
+            REF,
+            SURFACE,
+            p.PDTypeILC.paper(),
+            trials=3,
+            duration=0.2,
+            seed=0,
+            digital=DigitalSettings(check_stability=check),
         )
     err = info.value
     msg = str(err)
-    assert err.trial == 1 and err.time <= 0.005  # within a few control periods
+    assert err.trial == 1 and err.time <= (0.0 if check else 0.005)  # within a few control periods
     for phrase in (
-        "digital mode",
         "positive feedback on S",
         "eig(M⁻¹·K)",
         "Re s = ln|μ|/Tc",
@@ -143,6 +152,7 @@ def test_the_paper_law_diverges_in_digital_mode_and_says_why(two_link):
         "realisable",
     ):
         assert phrase in msg, phrase
+    assert ("checked before the trial" in msg) == check and ("diverged in digital mode" in msg) != check
     # The μ in the message are those of M⁻¹·H2 at the first state: all above 2 (Theorem 3 holds).
     q0 = p.paper_initial_states(3, 2, 0)[0, :2]
     mu = np.sort(np.linalg.eigvals(np.linalg.solve(two_link.mass_matrix(q0), p.PDTypeILC.paper().H2)).real)

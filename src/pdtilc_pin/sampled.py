@@ -63,6 +63,9 @@ class DigitalSettings:
         torque_limit: |u| bound per joint [N·m] (None: none) [actuators]; actuator_delay [periods].
         nonrepetitive: amplitude [N·m] of the random disturbance drawn anew every trial [disturbance].
         seed: the run's seed for every random number (None: fresh entropy).
+        check_stability: refuse, before the trial, a law whose q̈ feedback makes the sampled loop
+            unstable (:func:`digital_instability`); False simulates it anyway (it diverges, or
+            chatters at the torque limit).
 
     """
 
@@ -78,6 +81,7 @@ class DigitalSettings:
     actuator_delay: int = 0
     nonrepetitive: float = 0.0
     seed: int | None = 0
+    check_stability: bool = True
 
     def __post_init__(self) -> None:
         if not (isinstance(self.period, (int, float)) and math.isfinite(self.period) and self.period > 0):

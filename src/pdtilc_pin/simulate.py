@@ -219,13 +219,27 @@ def _run_digital(
     engine: str,
 ) -> Trial:
     """The digital mode: the controller every period against the plant (numpy engine)."""
-    from .sampled import compiled_digital, draw_trial_noise, run_digital_trial, run_digital_trial_compiled
+    from .sampled import (
+        compiled_digital,
+        digital_instability,
+        draw_trial_noise,
+        run_digital_trial,
+        run_digital_trial_compiled,
+    )
 
     if abs(grid.dt - digital.period) > 1e-12 * digital.period:
         raise ParameterError(f"digital mode runs on the control grid: dt = {grid.dt!r} s must equal the period")
     if plant is not None and plant.nv != robot.nv:
         raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
     plant = plant if plant is not None else robot
+    why = digital_instability(law, robot, x0[: robot.nv], digital.period) if digital.check_stability else ""
+    if why:
+        raise DivergenceError(
+            f"trial {trial_index} cannot run in digital mode (checked before the trial, at its initial state){why} "
+            "(DigitalSettings(check_stability=False) simulates it anyway)",
+            trial=trial_index,
+            time=0.0,
+        )
     ctrl = digital.controller(robot, reference, surface, law, grid.duration)
     ctrl.memory = np.array(u_memory, dtype=float)
     noise = draw_trial_noise(digital, grid.steps + 1, robot.nv, trial_index)

@@ -1,4 +1,4 @@
-"""The ``pdtilc`` console script: ``pdtilc paper``, ``pdtilc run``, ``pdtilc robots``, ``pdtilc view``."""
+"""The ``pdtilc`` console script: ``paper``, ``run``, ``robots``, ``view``, ``robustness``."""
 
 from __future__ import annotations
 
@@ -83,6 +83,8 @@ def _paper(args: argparse.Namespace) -> int:
     if not args.no_sensitivity:
         sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
     sections.append(("Torque against gravity", _gravity_note(setup)))
+    if not args.no_sensitivity:
+        sections.append(_digital_section(args))
     sections.append(("Choices made where the paper is ambiguous", _ambiguities(args)))
     figures = write_figures(out, runs, mae_threshold=PAPER_MAE_CLAIM, torque_limits=PAPER_TORQUE_CLAIM)
     if args.html:
@@ -163,6 +165,46 @@ def _ambiguities(args: argparse.Namespace) -> str:
             "- The algebraic loop of the closed-loop law is solved exactly with measured q̈: (M − H2)·q̈ = u0 + d − h.",
         ]
     )
+
+
+def _digital_section(args: argparse.Namespace) -> tuple[str, str]:
+    """The paper's law and the realisable one in ideal, digital and noisy digital mode (Case 1 setup)."""
+    from .config import load_config, shipped_configs
+    from .robustness import SCENARIOS, report_section, run_robustness
+
+    config = load_config(shipped_configs()["paper"]).with_overrides(
+        trials=args.trials, duration=args.duration, seed=args.seed, Ts=min(8.0, 0.4 * args.duration)
+    )
+    rows = run_robustness(
+        config,
+        laws=("paper", "realisable"),
+        scenarios=SCENARIOS[:3],
+        progress=lambda line: print(line, file=sys.stderr),
+    )
+    return report_section(rows)
+
+
+def _robustness(args: argparse.Namespace) -> int:
+    from .config import load_config, shipped_configs
+    from .robustness import robustness_table, run_robustness, write_robustness
+
+    source = Path(args.config)
+    shipped = shipped_configs()
+    if not source.is_file() and args.config in shipped:
+        source = shipped[args.config]
+    if not source.is_file():
+        raise PdtilcError(f"config file not found: {args.config!r}; shipped configs are {sorted(shipped)}")
+    config = load_config(source).with_overrides(trials=args.trials, duration=args.duration, seed=args.seed)
+    start = time.perf_counter()
+    rows = run_robustness(
+        config, laws=tuple(args.laws) if args.laws else None, progress=lambda line: print(line, file=sys.stderr)
+    )
+    out = Path(args.out)
+    meta = {"config": str(source), "trials": config.trials, "duration": config.duration, "seed": config.seed}
+    paths = write_robustness(rows, out, meta=meta)
+    print(robustness_table(rows))
+    print(f"\nwrote {', '.join(str(p) for p in paths)} in {time.perf_counter() - start:.1f} s")
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -268,6 +310,15 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--html", help="write a standalone HTML page to this file instead of serving")
     v.add_argument("--hold", type=float, help="seconds to keep serving after playing (default: until Ctrl-C)")
     v.set_defaults(func=_view)
+
+    b = sub.add_parser("robustness", help="scenario table: ideal, digital, noise, delay, saturation, payload, d_nr")
+    b.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
+    b.add_argument("--laws", nargs="+", help="laws of the registry to compare (default: all)")
+    b.add_argument("--trials", type=int, help="override run.trials")
+    b.add_argument("--duration", type=float, help="override run.duration [s]")
+    b.add_argument("--seed", type=int, help="override run.seed")
+    b.add_argument("--out", default="results/robustness", help="output folder (default results/robustness)")
+    b.set_defaults(func=_robustness)
 
     r = sub.add_parser("robots", help="list the robots that load, with DOF and mass")
     r.set_defaults(func=_robots)

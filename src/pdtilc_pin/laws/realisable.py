@@ -7,9 +7,11 @@ and S(0) = 0, makes the q̈ feedback weak and stabilising, and takes the converg
 learning update instead, where the whole previous trial is known::
 
     inside trial k+1:   u = m_(k+1)(t) − Ks·S − Ka·Ṡ                  (Ṡ = q̈̂ + R; Ka = 0 by default)
-    between trials:     m_(k+1) = Q( m_k − γ·[M̂(q_k)·ë_k + Ka·Ṡ_k + Ks·S_k] )
+    between trials:     m_(k+1) = Q( (1 − γ)·m_k + γ·(u_k − M̂(q_k)·ë_k) )
+                               = Q( m_k − γ·[M̂(q_k)·ë_k + Ka·Ṡ_k + Ks·S_k] )   (unsaturated u_k)
 
-with ë_k, Ṡ_k central differences of the stored ė_k, S_k (non-causal, exact between trials), M̂
+with u_k the applied (saturated) torque, ë_k, Ṡ_k central differences of the stored ė_k, S_k
+(non-causal, exact between trials), M̂
 the controller's model and Q the zero-phase Q-filter. The D-part acts on ë, not on Ṡ = ë + φ'(e)·ė
 + α·w: φ'(e) ~ |e|^(−λ) is unbounded near e = 0, and learning it makes the iteration unstable once
 the error is small (measured on UR5: from 1e-6 rad the error grew ×5 per trial). With γ = 1 and an
@@ -60,7 +62,7 @@ def sampled_loop_bound(delay: int) -> float:
 
 
 class RealisablePTILC(LearningLaw):
-    """Realisable predefined-time ILC: u = m − Ks·S − Ka·Ṡ; m_(k+1) = Q(m_k − γ·(M̂·ë_k + Ka·Ṡ_k + Ks·S_k)).
+    """Realisable predefined-time ILC: u = m − Ks·S − Ka·Ṡ; m_(k+1) = Q((1 − γ)·m_k + γ·(u_k − M̂·ë_k)).
 
     Args:
         robot: the controller's model (M̂ in the update).
@@ -141,19 +143,22 @@ class RealisablePTILC(LearningLaw):
         return self._form
 
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """m_k − γ·(M̂(q_k)·ë_k + Ka·Ṡ_k + Ks·S_k), ë_k and Ṡ_k central differences of the stored ė_k, S_k."""
-        if memory.shape != trial.s.shape:
-            raise ShapeError(f"memory {memory.shape} and trial {trial.s.shape} differ in shape")
+        """(1 − γ)·m_k + γ·(u_k − M̂(q_k)·ë_k), ë_k the central difference of the stored ė_k.
+
+        Without saturation u_k = m_k − Ks·S_k − Ka·Ṡ_k, so this is m_k − γ·(M̂·ë_k + Ka·Ṡ_k + Ks·S_k);
+        with the applied, saturated u_k it does not wind up: u_k − M·ë_k is the inverse dynamics
+        M(q_k)·q̈_d + h − d along trial k whatever the torque was.
+        """
+        if memory.shape != trial.u.shape:
+            raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
         dt = float(trial.t[1] - trial.t[0])
         eddot = np.gradient(trial.edot, dt, axis=0)
-        corr = trial.s @ self.Ks.T
-        if np.any(self.Ka):
-            corr += np.gradient(trial.s, dt, axis=0) @ self.Ka.T
+        target = np.array(trial.u, dtype=float)
         model, data = self.robot.model, self._data
         for i, q in enumerate(trial.q):
             m = pin.crba(model, data, q)
-            corr[i] += (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
-        return memory - self.gamma * corr
+            target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+        return (1.0 - self.gamma) * memory + self.gamma * target
 
     def rho(self, minv: np.ndarray) -> np.ndarray:
         """ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) with M̂ = M (the model the trial saw): |1 − γ|·… per sample."""

@@ -1,0 +1,221 @@
+"""``pdtilc robustness``: does a law survive a digital implementation? A scenario × law table.
+
+Scenarios, each a change of the experiment's config (the "+" ones on top of "digital + noise"):
+
+- ``ideal``: the exact algebraic loop (the paper's setting);
+- ``digital``: Tc = ``[controller] period``, ZOH, q̈ from a backward difference (defaults);
+- ``digital + noise``: noise_q = noise_v = 1e-4;
+- ``+ 1 sample delay``, ``+ 2 samples delay``: sensor delay;
+- ``+ saturation 80 %``: torque limit at 80 % of the peak inverse-dynamics torque along q_d;
+- ``+ 20 % payload``: a point mass of 20 % of the robot's mass at the end effector;
+- ``+ non-repetitive d``: a random sinusoid per joint, new every trial, of 5 % of the mean peak
+  inverse-dynamics torque.
+
+Per cell: converged (every joint's mean |e| after Ts below ``tol`` at the last trial, no
+divergence), the final error (max over joints of the last trial's mean |e| after Ts), the first
+trial from which every joint stays below ``tol``, and the last trial's peak |u| after the transient.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import DivergenceError
+from ..laws import LAWS
+from .config import ExperimentConfig
+from .experiment import build_experiment, run_experiment
+
+__all__ = ["CONVERGED_TOL", "SCENARIOS", "RobustnessRow", "robustness_table", "run_robustness", "write_robustness"]
+
+CONVERGED_TOL = 1e-3
+"""mean |e| after Ts [rad] below which a joint counts as converged."""
+NOISE = 1e-4
+"""Sensor noise of the noisy scenarios: std on q [rad] and q̇ [rad/s]."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named change of the config; ``needs`` gets the peak inverse-dynamics torque and the robot's mass."""
+
+    name: str
+    change: Callable[[np.ndarray, float], dict[str, Any]]
+
+
+def _noisy(**extra: Any) -> Callable[[np.ndarray, float], dict[str, Any]]:
+    return lambda peak, mass: {"mode": "digital", "noise_q": NOISE, "noise_v": NOISE, **extra}
+
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("ideal", lambda peak, mass: {"mode": "ideal"}),
+    Scenario("digital", lambda peak, mass: {"mode": "digital"}),
+    Scenario("digital + noise", _noisy()),
+    Scenario("+ 1 sample delay", _noisy(sensor_delay=1)),
+    Scenario("+ 2 samples delay", _noisy(sensor_delay=2)),
+    Scenario(
+        "+ saturation 80 %",
+        lambda peak, mass: {**_noisy()(peak, mass), "torque_limit": tuple(float(x) for x in 0.8 * peak)},
+    ),
+    Scenario("+ 20 % payload", lambda peak, mass: {**_noisy()(peak, mass), "payload": 0.2 * mass}),
+    Scenario(
+        "+ non-repetitive d", lambda peak, mass: {**_noisy()(peak, mass), "nonrepetitive": 0.05 * float(peak.mean())}
+    ),
+)
+
+
+@dataclass(frozen=True)
+class RobustnessRow:
+    """One cell of the table (JSON-ready)."""
+
+    scenario: str
+    law: str
+    converged: bool
+    diverged_at_trial: int | None
+    final_error: float
+    trials_to_tol: int | None
+    peak_torque: float
+    note: str = ""
+
+
+def peak_inverse_dynamics(config: ExperimentConfig) -> tuple[np.ndarray, float]:
+    """max_t |M(q_d)·q̈_d + h(q_d, q̇_d)| per joint [N·m] along the reference, and the robot's mass [kg]."""
+    exp = build_experiment(config)
+    t = np.linspace(0.0, config.duration, 2001)
+    from ..reference import sample_reference
+
+    qd, vd, ad = sample_reference(exp.reference, t, exp.robot.nv)
+    tau = np.array([exp.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, vd, ad)])
+    return np.abs(tau).max(axis=0), exp.robot.total_mass
+
+
+def run_robustness(
+    config: ExperimentConfig,
+    *,
+    laws: tuple[str, ...] | None = None,
+    scenarios: tuple[Scenario, ...] = SCENARIOS,
+    progress: Callable[[str], None] | None = None,
+) -> list[RobustnessRow]:
+    """Run every scenario × law (default: every registered law) and return the cells."""
+    names = tuple(laws) if laws else tuple(LAWS)
+    peak, mass = peak_inverse_dynamics(config)
+    rows = []
+    for scenario in scenarios:
+        for name in names:
+            cfg = config.for_law(name).with_overrides(**scenario.change(peak, mass))
+            rows.append(_cell(scenario.name, name, cfg))
+            if progress is not None:
+                progress(_line(rows[-1]))
+    return rows
+
+
+def _cell(scenario: str, law: str, cfg: ExperimentConfig) -> RobustnessRow:
+    try:
+        _, result = run_experiment(cfg, progress=None)
+    except DivergenceError as err:
+        return RobustnessRow(scenario, law, False, err.trial, math.inf, None, math.nan, str(err).split(":")[0])
+    mae = result.mae_after_ts
+    below = np.all(mae < CONVERGED_TOL, axis=1)
+    first = next((k + 1 for k in range(len(below)) if below[k:].all()), None)
+    peak = result.peak_torque_after_transient[-1]
+    return RobustnessRow(
+        scenario,
+        law,
+        bool(below[-1]),
+        None,
+        float(mae[-1].max()),
+        first,
+        float(np.nanmax(peak)) if np.any(np.isfinite(peak)) else math.nan,
+    )
+
+
+def _line(row: RobustnessRow) -> str:
+    if row.diverged_at_trial is not None:
+        return f"{row.scenario:<20} {row.law:<16} diverged in trial {row.diverged_at_trial}"
+    return (
+        f"{row.scenario:<20} {row.law:<16} {'converged' if row.converged else 'not converged':<14} "
+        f"final {row.final_error:.3g} rad, to 1e-3 rad: {row.trials_to_tol or '—'}, peak {row.peak_torque:.4g} N·m"
+    )
+
+
+def robustness_table(rows: list[RobustnessRow]) -> str:
+    """A Markdown table, one line per scenario × law."""
+    lines = [
+        "| scenario | law | converged | final mean \\|e\\| after Ts [rad] | trials to 1e-3 rad | peak \\|u\\| [N·m] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r.diverged_at_trial is not None:
+            lines.append(f"| {r.scenario} | {r.law} | diverged (trial {r.diverged_at_trial}) | — | — | — |")
+            continue
+        lines.append(
+            f"| {r.scenario} | {r.law} | {'yes' if r.converged else 'no'} | {r.final_error:.2e} | "
+            f"{r.trials_to_tol if r.trials_to_tol is not None else '—'} | {r.peak_torque:.4g} |"
+        )
+    return "\n".join(lines)
+
+
+def write_robustness(rows: list[RobustnessRow], out: Path, *, meta: dict[str, Any] | None = None) -> list[Path]:
+    """``robustness.json``, ``robustness.md`` and ``robustness.png`` in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {"meta": meta or {}, "tol": CONVERGED_TOL, "rows": [_jsonable(r) for r in rows]}
+    paths = [out / "robustness.json", out / "robustness.md", out / "robustness.png"]
+    paths[0].write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+    paths[1].write_text(robustness_table(rows) + "\n", encoding="utf-8")
+    _figure(rows, paths[2])
+    return paths
+
+
+def _jsonable(row: RobustnessRow) -> dict[str, Any]:
+    d = dict(row.__dict__)
+    for k in ("final_error", "peak_torque"):
+        if not math.isfinite(d[k]):
+            d[k] = str(d[k])
+    return d
+
+
+def _figure(rows: list[RobustnessRow], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = list(dict.fromkeys(r.scenario for r in rows))
+    laws = list(dict.fromkeys(r.law for r in rows))
+    grid = np.full((len(scenarios), len(laws)), np.nan)
+    for r in rows:
+        value = 1.0 if r.diverged_at_trial is not None else min(r.final_error, 1.0)
+        grid[scenarios.index(r.scenario), laws.index(r.law)] = math.log10(max(value, 1e-9))
+    fig, ax = plt.subplots(figsize=(1.6 * len(laws) + 3, 0.5 * len(scenarios) + 1.5))
+    im = ax.imshow(grid, cmap="RdYlGn_r", vmin=-6, vmax=0, aspect="auto")
+    ax.set_xticks(range(len(laws)), laws)
+    ax.set_yticks(range(len(scenarios)), scenarios)
+    for r in rows:
+        i, j = scenarios.index(r.scenario), laws.index(r.law)
+        text = "diverged" if r.diverged_at_trial is not None else f"{r.final_error:.1e}"
+        ax.text(j, i, text, ha="center", va="center", fontsize=8)
+    fig.colorbar(im, ax=ax, label="log10 final mean |e| after Ts [rad] (diverged = 0)")
+    ax.set_title("Does the law survive a digital implementation?")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report_section(rows: list[RobustnessRow]) -> tuple[str, str]:
+    """The REPORT.md section "Does the method survive a digital implementation?"."""
+    paper_digital = [r for r in rows if r.law == "paper" and r.scenario != "ideal"]
+    diverged = all(r.diverged_at_trial is not None for r in paper_digital)
+    text = (
+        "The paper's law feeds the current q̈ back with gain H2 (positive feedback on S); a sampled controller knows "
+        "q̈ only from past samples, which makes a neutral-type delay loop with roots Re s = ln(μ)/Tc for "
+        "μ = eig(M⁻¹·H2) > 2: "
+        + ("it diverges in every digital scenario below. " if diverged else "see its rows below. ")
+        + "The `realisable` law keeps the surface and its predefined time and learns between trials instead "
+        "(docs/digital.md).\n\n" + robustness_table(rows)
+    )
+    return "Does the method survive a digital implementation?", text
