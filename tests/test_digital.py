@@ -236,3 +236,32 @@ def test_controller_refuses_out_of_order_steps(two_link):
         ctrl.step(0.002, [0, 1], [0, 0])
     with pytest.raises(p.ParameterError, match="acceleration"):
         Controller(two_link, REF, SURFACE, _law(two_link), period=1e-3, duration=0.01, acceleration="magic")
+
+
+def test_readme_robustness_table_is_the_generated_file():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text(encoding="utf-8")
+    block = text.split("<!-- robustness:begin -->\n", 1)[1].split("<!-- robustness:end -->", 1)[0]
+    generated = (root / "docs" / "robustness" / "robustness.md").read_text(encoding="utf-8")
+    assert block.strip() == generated.strip()
+    assert "| digital | paper | diverged" in generated and "| digital + noise | realisable | yes |" in generated
+
+
+def test_readme_controller_loop_runs(two_link):
+    """The README's loop, on the paper's arm with a simulated read_state/send_torque (one short trial)."""
+    ref = p.SinusoidReference.paper()
+    law = p.RealisablePTILC(two_link, Ks=[1000.0, 50.0])
+    ctrl = p.Controller(two_link, ref, p.PredefinedTimeSurface(Ts=0.05), law, period=1e-3, duration=0.1)
+    state = {"q": np.array([0.0, 1.0]), "v": np.array([3.0, 0.0])}
+
+    def send_torque(u):
+        a = two_link.forward_dynamics(state["q"], state["v"], u)  # explicit Euler stands in for the robot
+        state["q"], state["v"] = state["q"] + 1e-3 * state["v"], state["v"] + 1e-3 * a
+
+    ctrl.start_trial()
+    for i in range(ctrl.samples):
+        send_torque(ctrl.step(i * ctrl.period, state["q"], state["v"]))
+    trial = ctrl.end_trial()
+    assert ctrl.trials == 1 and np.any(ctrl.memory) and np.all(np.isfinite(trial.u))
