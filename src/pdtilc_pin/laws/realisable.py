@@ -6,11 +6,13 @@ Re s = ln(μ)/Tc: it diverges within a few periods. This law keeps S, its predef
 and S(0) = 0, makes the q̈ feedback weak and stabilising, and takes the convergence from the
 learning update instead, where the whole previous trial is known::
 
-    inside trial k+1:   u = m_(k+1)(t) − Ks·S − Ka·Ṡ                  (Ṡ = q̈̂ + R; Ka = 0 by default)
-    between trials:     m_(k+1) = Q( (1 − γ)·m_k + γ·(u_k − M̂(q_k)·ë_k) )
+    inside trial k+1:   u = m_(k+1)(t) + f̂ − Ks·S − Ka·Ṡ          (Ṡ = q̈̂ + R; Ka = 0 by default)
+    between trials:     m_(k+1) = Q( (1 − γ)·m_k + γ·(u_k − f̂_k − M̂(q_k)·ë_k) )
                                = Q( m_k − γ·[M̂(q_k)·ë_k + Ka·Ṡ_k + Ks·S_k] )   (unsaturated u_k)
 
-with u_k the applied (saturated) torque, ë_k, Ṡ_k central differences of the stored ė_k, S_k
+with f̂ = M̂(q)·q̈_d + ĥ(q, q̇) the nominal inverse dynamics at the measured state (``feedforward``,
+the default; f̂ = 0 without),
+u_k the applied (saturated) torque, ë_k, Ṡ_k central differences of the stored ė_k, S_k
 (non-causal, exact between trials), M̂
 the controller's model and Q the zero-phase Q-filter. The D-part acts on ë, not on Ṡ = ë + φ'(e)·ė
 + α·w: φ'(e) ~ |e|^(−λ) is unbounded near e = 0, and learning it makes the iteration unstable once
@@ -70,10 +72,13 @@ class RealisablePTILC(LearningLaw):
         Ka: feedback gain on Ṡ [N·m·s²/rad] (positive semi-definite; every eig(M⁻¹·Ka) < 1).
         gamma: learning rate γ, 0 < γ < 2.
         q_filter: the zero-phase Q-filter (default 10 Hz; None disables it).
+        feedforward: add the nominal inverse dynamics M̂(q)·q̈_d + ĥ(q, q̇) at the measured state
+            (default); False: model-free feedback (M̂ then only enters the update).
 
     Config (``[law] type = "realisable"``): ``Ks`` (or ``loop_gain`` = Tc·max eig(M⁻¹·Ks), default
-    0.3, with Ks ∝ diag max M_ii), ``Ka`` (default 0), ``gamma`` (default 1), ``q_filter`` [Hz]
-    (default 10), ``q_order``.
+    0.3, with Ks_ii ∝ 1/max_q (M⁻¹)_ii, the smallest effective inertia of joint i), ``Ka`` (default
+    0), ``gamma`` (default 1), ``feedforward`` (1 or 0, default 1), ``q_filter`` [Hz] (default 10),
+    ``q_order``.
 
     """
 
@@ -85,6 +90,7 @@ class RealisablePTILC(LearningLaw):
         "Ka": GAIN,
         "gamma": ParamSpec("number", lo=0.0, hi=2.0, doc="learning rate γ in (0, 2)"),
         "loop_gain": ParamSpec("number", lo=0.0, hi=2.0, doc="Tc·max eig(M⁻¹·Ks)"),
+        "feedforward": ParamSpec("integer", lo=0, lo_open=False, hi=1, doc="1: add M̂·q̈_d + ĥ; 0: model-free"),
         **Q_FILTER_SPECS,
     }
     exclusive = (("Ks", "loop_gain"),)
@@ -97,6 +103,7 @@ class RealisablePTILC(LearningLaw):
         *,
         gamma: float = DEFAULT_GAMMA,
         q_filter: QFilter | None = DEFAULT_Q_FILTER,
+        feedforward: bool = True,
     ) -> None:
         n = robot.nv
         self.Ks = gain_matrix(Ks, "Ks", n=n)
@@ -104,10 +111,12 @@ class RealisablePTILC(LearningLaw):
         if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < gamma < 2.0:
             raise ParameterError(f"learning rate gamma must lie in (0, 2), got {gamma!r}")
         super().__init__(n, q_filter)
-        self.robot, self.gamma = robot, float(gamma)
+        self.robot, self.gamma, self.feedforward = robot, float(gamma), bool(feedforward)
         self._data = robot.model.createData()
         zero = np.zeros((n, n))
-        self._form = FeedbackForm(Gs=-self.Ks, Gr=-self.Ka, Gp=zero, Gd=zero, K=-self.Ka, Cp=zero, Cd=zero)
+        self._form = FeedbackForm(
+            Gs=-self.Ks, Gr=-self.Ka, Gp=zero, Gd=zero, K=-self.Ka, model=self.feedforward, Cp=zero, Cd=zero
+        )
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> RealisablePTILC:
@@ -123,31 +132,32 @@ class RealisablePTILC(LearningLaw):
         Ks = p.gain("Ks", n)
         if Ks is None:
             loop = p.number("loop_gain", DEFAULT_LOOP_GAIN)
-            masses = ctx.masses()
-            d = masses[:, np.arange(n), np.arange(n)].max(axis=0)
-            extra = np.zeros((n, n)) if Ka is None else Ka
-            # max eig((M + Ka)⁻¹·D) over the visited configurations, via the symmetric form.
-            scale = 1.0 / np.sqrt(d)
-            sym = (masses + extra) * scale[None, :, None] * scale[None, None, :]
-            mu_max = 1.0 / np.linalg.eigvalsh(sym).min()
+            masses = ctx.masses() + (np.zeros((n, n)) if Ka is None else Ka)
+            # Per joint the smallest effective inertia 1/max (M + Ka)⁻¹_ii, then one scale so that
+            # max eig((M + Ka)⁻¹·Ks) = loop_gain / Tc over the visited configurations.
+            inverse = np.linalg.inv(masses)
+            d = 1.0 / inverse[:, np.arange(n), np.arange(n)].max(axis=0)
+            scale = np.sqrt(d)
+            mu_max = np.linalg.eigvalsh(inverse * scale[None, :, None] * scale[None, None, :]).max()
             Ks = np.diag(d * loop / (ctx.dt * mu_max))
             ctx.notes.append(
                 f"realisable law: Ks = diag({', '.join(f'{x:.4g}' for x in np.diag(Ks))}) "
                 f"(Tc·max eig(M⁻¹·Ks) = {loop:g} at Tc = {ctx.dt:g} s), γ = {gamma:g}, "
                 f"Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
             )
-        return cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter)
+        feedforward = bool(params.get("feedforward", 1))
+        return cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter, feedforward=feedforward)
 
     def form(self) -> FeedbackForm:
         """Gs = −Ks, Gr = K = −Ka: u = m − Ks·S − Ka·(R + q̈)."""
         return self._form
 
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """(1 − γ)·m_k + γ·(u_k − M̂(q_k)·ë_k), ë_k the central difference of the stored ė_k.
+        """(1 − γ)·m_k + γ·(u_k − M̂(q_k)·ë_k − f̂_k), ë_k the central difference of the stored ė_k.
 
-        Without saturation u_k = m_k − Ks·S_k − Ka·Ṡ_k, so this is m_k − γ·(M̂·ë_k + Ka·Ṡ_k + Ks·S_k);
-        with the applied, saturated u_k it does not wind up: u_k − M·ë_k is the inverse dynamics
-        M(q_k)·q̈_d + h − d along trial k whatever the torque was.
+        f̂_k = M̂(q_k)·q̈_d + ĥ(q_k, q̇_k) with the feedforward (so u_k − M̂·ë_k − f̂_k = u_k − RNEA(q_k, q̇_k,
+        q̈_k), q̈_k = q̈_d + ë_k), 0 without. Unsaturated, u_k = m_k + f̂_k − Ks·S_k − Ka·Ṡ_k and this is
+        m_k − γ·(M̂·ë_k + Ka·Ṡ_k + Ks·S_k); with the applied, saturated u_k it does not wind up.
         """
         if memory.shape != trial.u.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
@@ -155,9 +165,15 @@ class RealisablePTILC(LearningLaw):
         eddot = np.gradient(trial.edot, dt, axis=0)
         target = np.array(trial.u, dtype=float)
         model, data = self.robot.model, self._data
-        for i, q in enumerate(trial.q):
-            m = pin.crba(model, data, q)
-            target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+        if self.feedforward:
+            # q̈_k = q̈_d + ë_k: q̈_d from the stored q̇ − ė (= q̇_d), differentiated like ė.
+            qdd = np.gradient(trial.v - trial.edot, dt, axis=0) + eddot
+            for i, (q, v) in enumerate(zip(trial.q, trial.v)):
+                target[i] -= pin.rnea(model, data, q, v, qdd[i])
+        else:
+            for i, q in enumerate(trial.q):
+                m = pin.crba(model, data, q)
+                target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
         return (1.0 - self.gamma) * memory + self.gamma * target
 
     def rho(self, minv: np.ndarray) -> np.ndarray:
@@ -174,4 +190,4 @@ class RealisablePTILC(LearningLaw):
 
     def params(self) -> dict[str, object]:
         """Gains for saved metadata."""
-        return {"Ks": self.Ks.tolist(), "Ka": self.Ka.tolist(), "gamma": self.gamma}
+        return {"Ks": self.Ks.tolist(), "Ka": self.Ka.tolist(), "gamma": self.gamma, "feedforward": self.feedforward}
