@@ -214,7 +214,12 @@ def report_section(rows: list[RobustnessRow]) -> tuple[str, str]:
         "The paper's law feeds the current q̈ back with gain H2 (positive feedback on S); a sampled controller knows "
         "q̈ only from past samples, which makes a neutral-type delay loop with roots Re s = ln(μ)/Tc for "
         "μ = eig(M⁻¹·H2) > 2: "
-        + ("it diverges in every digital scenario below. " if diverged else "see its rows below. ")
+        + (
+            "every digital run below stops in trial 1 (the digital mode checks |μ| > 1 before a trial; simulated "
+            "anyway, the trial leaves the divergence bound within 2 ms). "
+            if diverged
+            else "see its rows below. "
+        )
         + "The `realisable` law keeps the surface and its predefined time and learns between trials instead "
         "(docs/digital.md).\n\n" + robustness_table(rows)
     )
