@@ -142,7 +142,7 @@ def test_the_paper_law_diverges_in_digital_mode_and_says_why(two_link, check):
         )
     err = info.value
     msg = str(err)
-    assert err.trial == 1 and err.time <= (0.0 if check else 0.005)  # within a few control periods
+    assert err.trial == 1 and err.time <= (0.0 if check else 0.0021)  # simulated: within 2 ms
     for phrase in (
         "positive feedback on S",
         "eig(M⁻¹·K)",
