@@ -25,7 +25,7 @@ def test_defaults_are_the_issues():
     c = parse_config(_cfg())
     assert (c.mode, c.period, c.noise_q, c.noise_v, c.encoder_counts, c.sensor_delay) == ("ideal", 1e-3, 0, 0, 0, 0)
     assert (c.acceleration, c.actuator_delay, c.payload, c.mass_scale, c.nonrepetitive) == ("difference", 0, 0, 1, 0)
-    assert build_experiment(c).digital is None
+    assert c.check_stability is True and build_experiment(c).digital is None
     exp = build_experiment(parse_config(_cfg(controller={"mode": "digital"}, plant={"payload": 2.0})))
     assert exp.digital is not None and exp.digital.torque_limit == tuple(exp.robot.effort_limits)  # URDF efforts
     assert exp.plant is not None and exp.plant.total_mass == pytest.approx(exp.robot.total_mass + 2.0)

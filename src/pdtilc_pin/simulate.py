@@ -236,7 +236,7 @@ def _run_digital(
     if why:
         raise DivergenceError(
             f"trial {trial_index} cannot run in digital mode (checked before the trial, at its initial state){why} "
-            "(DigitalSettings(check_stability=False) simulates it anyway)",
+            "(DigitalSettings(check_stability=False), or [controller] check_stability = false, simulates it anyway)",
             trial=trial_index,
             time=0.0,
         )

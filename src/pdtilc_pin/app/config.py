@@ -202,6 +202,7 @@ class ExperimentConfig:
     payload: float = 0.0
     mass_scale: float = 1.0
     nonrepetitive: float = 0.0
+    check_stability: bool = True
 
     def robot_source(self) -> str:
         """The robot source, with a relative URDF path resolved against the config file."""
@@ -239,7 +240,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "initial_state": ("mode", "position_fraction", "velocity_fraction", "spread", "states"),
     "disturbance": ("type", "amplitude", "omega", "offset", "nonrepetitive"),
     "output": ("dir", "html"),
-    "controller": ("mode", "period"),
+    "controller": ("mode", "period", "check_stability"),
     "simulation": ("substeps",),
     "sensors": ("noise_q", "noise_v", "encoder_counts", "delay", "acceleration", "cutoff"),
     "actuators": ("torque_limit", "delay"),
@@ -361,6 +362,7 @@ def _parse_digital(s: dict[str, _Section]) -> dict[str, Any]:
         "payload": plant.number("payload", 0.0, lo=0.0),
         "mass_scale": plant.number("mass_scale", 1.0, lo=0.0, lo_open=True),
         "nonrepetitive": dist.number("nonrepetitive", 0.0, lo=0.0),
+        "check_stability": ctl.boolean("check_stability", True),
     }
 
 

@@ -151,6 +151,7 @@ def _digital_setup(c: ExperimentConfig, robot: Robot, notes: list[str]) -> tuple
             actuator_delay=c.actuator_delay,
             nonrepetitive=c.nonrepetitive,
             seed=c.seed,
+            check_stability=c.check_stability,
         )
         plant = plant_robot(robot, payload=c.payload, mass_scale=c.mass_scale)
     except PdtilcError as err:
