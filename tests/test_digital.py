@@ -265,3 +265,23 @@ def test_readme_controller_loop_runs(two_link):
         send_torque(ctrl.step(i * ctrl.period, state["q"], state["v"]))
     trial = ctrl.end_trial()
     assert ctrl.trials == 1 and np.any(ctrl.memory) and np.all(np.isfinite(trial.u))
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_realisable_law_evidence_on_ur5_and_panda(name):
+    """Short version of benchmarks/digital_evidence.py (3 of its 30 trials) on the default config of each arm."""
+    from pdtilc_pin.app.config import parse_config
+    from pdtilc_pin.app.experiment import run_experiment
+
+    doc = {
+        "robot": {"source": name},
+        "law": {"type": "realisable"},
+        "run": {"trials": 3},
+        "controller": {"mode": "digital"},
+        "sensors": {"noise_q": 1e-4, "noise_v": 1e-4},
+    }
+    _, result = run_experiment(parse_config(doc), progress=None)
+    mae = result.mae_after_ts
+    assert np.all(mae[1:] < 1e-3), mae
+    peak = result.peak_torque_after_transient
+    np.testing.assert_array_less(np.abs(peak[-1] - peak[1]) / peak[1], 0.10)
