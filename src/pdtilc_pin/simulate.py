@@ -20,7 +20,7 @@ import functools
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -33,6 +33,9 @@ from .laws.base import eigenvalues_minv_times, inverse_sqrt
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
+
+if TYPE_CHECKING:
+    from .sampled import DigitalSettings
 
 __all__ = ["DEFAULT_DIVERGENCE_BOUND", "ENGINES", "TimeGrid", "Trial", "simulate_trial"]
 
@@ -120,6 +123,8 @@ def simulate_trial(
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
     trial_index: int = 1,
     engine: str = "auto",
+    digital: DigitalSettings | None = None,
+    plant: Robot | None = None,
 ) -> Trial:
     """Run one trial from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0).
 
@@ -127,6 +132,9 @@ def simulate_trial(
         engine: ``"auto"`` (compiled kernel when it applies), ``"compiled"`` or ``"python"``.
             Both compute the same trial; the Python one is the reference implementation
             and also serves laws without a generic form and state-dependent disturbances.
+        digital: run the sampled-data (digital) mode instead of the ideal one: the
+            :class:`~pdtilc_pin.controller.Controller` every ``digital.period`` (= ``grid.dt``),
+            against ``plant`` (default: ``robot``, the controller's model); see :mod:`pdtilc_pin.sampled`.
 
     Raises:
         DivergenceError: the state turned non-finite or left ``divergence_bound``
@@ -148,6 +156,24 @@ def simulate_trial(
         u_memory = np.zeros((steps + 1, n))
     if u_memory.shape != (steps + 1, n):
         raise ShapeError(f"u_memory must have shape ({steps + 1}, {n}), got {u_memory.shape}")
+    if digital is not None:
+        return _run_digital(
+            robot,
+            reference,
+            surface,
+            law,
+            x0,
+            u_memory,
+            grid,
+            digital,
+            plant,
+            disturbance,
+            divergence_bound,
+            trial_index,
+            engine,
+        )
+    if plant is not None and plant is not robot:
+        raise ParameterError("a plant other than the model runs in digital mode only (pass digital=DigitalSettings())")
 
     half = grid.half_times
     qd, vd, ad = sample_reference(reference, half, n)
@@ -174,9 +200,78 @@ def simulate_trial(
         out = _run_python(
             robot, surface, law, inputs, x0, grid, disturbance if state_dist else None, divergence_bound, trial_index
         )
-    rho = _rho_along(law, out)
+    rho = _rho_along(law, out.pop("mass", None), out.pop("mu", None))
     out.setdefault("s0", s0)
     return Trial(t=grid.times, rho=rho, x0=x0.copy(), **out)
+
+
+def _run_digital(
+    robot: Robot,
+    reference: object,
+    surface: PredefinedTimeSurface,
+    law: LearningLaw,
+    x0: np.ndarray,
+    u_memory: np.ndarray,
+    grid: TimeGrid,
+    digital: DigitalSettings,
+    plant: Robot | None,
+    disturbance: Callable[..., object] | None,
+    bound: float,
+    trial_index: int,
+    engine: str,
+) -> Trial:
+    """The digital mode: the controller every period against the plant (numpy engine)."""
+    from .sampled import (
+        compiled_digital,
+        digital_instability,
+        draw_trial_noise,
+        run_digital_trial,
+        run_digital_trial_compiled,
+    )
+
+    if abs(grid.dt - digital.period) > 1e-12 * digital.period:
+        raise ParameterError(f"digital mode runs on the control grid: dt = {grid.dt!r} s must equal the period")
+    if plant is not None and plant.nv != robot.nv:
+        raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
+    plant = plant if plant is not None else robot
+    why = digital_instability(law, robot, x0[: robot.nv], digital.period) if digital.check_stability else ""
+    if why:
+        raise DivergenceError(
+            f"trial {trial_index} cannot run in digital mode (checked before the trial, at its initial state){why} "
+            "(DigitalSettings(check_stability=False), or [controller] check_stability = false, simulates it anyway)",
+            trial=trial_index,
+            time=0.0,
+        )
+    ctrl = digital.controller(robot, reference, surface, law, grid.duration)
+    ctrl.memory = np.array(u_memory, dtype=float)
+    noise = draw_trial_noise(digital, grid.steps + 1, robot.nv, trial_index)
+    if engine != "python":
+        lib = kernel.load_kernel()
+        why_not = compiled_digital(lib, law, robot, plant)
+        if not why_not:
+            return run_digital_trial_compiled(
+                lib,
+                plant,
+                ctrl,
+                x0,
+                digital,
+                noise,
+                disturbance=disturbance,
+                divergence_bound=bound,
+                trial_index=trial_index,
+            )
+        if engine == "compiled":
+            raise ParameterError(f"engine='compiled' cannot run this digital trial: {why_not}")
+    return run_digital_trial(
+        plant,
+        ctrl,
+        x0,
+        digital,
+        noise,
+        disturbance=disturbance,
+        divergence_bound=bound,
+        trial_index=trial_index,
+    )
 
 
 @dataclass(frozen=True)
@@ -369,15 +464,15 @@ def _run_python(
     return out
 
 
-def _rho_along(law: LearningLaw, out: dict[str, np.ndarray]) -> np.ndarray:
+def _rho_along(law: LearningLaw, mass: np.ndarray | None, mu: np.ndarray | None = None) -> np.ndarray:
     """The law's contraction factor (ρ((I − M⁻¹·H2)⁻¹) for the paper's) at each sample (NaN if none).
 
     From μ = eig(M⁻¹·R) computed by the kernel, or from the stacked M(q_i) of the numpy engine.
     """
-    mu, mass = out.pop("mu", None), out.pop("mass", None)
+    rows = len(mass) if mass is not None else len(mu) if mu is not None else 0
     R = law.rho_matrix()
     if R is None:
-        return np.full(len(out["q"]), np.nan)
+        return np.full(rows, np.nan)
     if mu is None or mu.shape[-1] != R.shape[0]:
         assert mass is not None  # the numpy engine returns the stacked M(q_i)
         mu = eigenvalues_minv_times(mass, R)
