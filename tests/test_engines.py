@@ -118,3 +118,28 @@ def test_auto_falls_back_to_numpy_without_kernel(monkeypatch):
     with pytest.raises(p.ParameterError, match="engine='compiled' cannot run this trial: the compiled kernel was not"):
         _short_paper_run(engine="compiled")
     kernel._warn_once.cache_clear()
+
+
+def _default_run(arm: str, engine: str, **surface: float) -> p.ILCResult:
+    """`pdtilc run` defaults for this arm, shortened to 2 trials of 3 s (Ts = 1.2 s)."""
+    from pdtilc_pin.app.config import parse_config
+    from pdtilc_pin.app.experiment import run_experiment
+
+    doc = {"robot": {"source": arm}, "run": {"trials": 2, "duration": 3.0, "engine": engine}, "surface": surface}
+    return run_experiment(parse_config(doc), progress=False)[1]
+
+
+@requires_kernel
+@pytest.mark.parametrize("arm", ["ur5", "panda", "kinova"])
+def test_engines_agree_past_ts_with_the_default_regularisation(arm):
+    """Past Ts, where |e| reaches 1e-8 rad, the engines still agree: 1e-6 rad in q, 1e-3 N·m in u.
+
+    With φ' frozen only below 1e-9 rad the step meets φ'·dt ≫ 1 there and rounding grows into
+    N·m (docs/numerics.md); the step-tied ε keeps the loop contracting.
+    """
+    compiled, numpy_ = (_default_run(arm, engine) for engine in ("compiled", "python"))
+    for tc, tp in zip(compiled.trials, numpy_.trials):
+        assert tc.t[-1] > compiled.surface.Ts
+        np.testing.assert_allclose(tc.q, tp.q, rtol=0, atol=1e-6, err_msg="q")
+        np.testing.assert_allclose(tc.u, tp.u, rtol=0, atol=1e-3, err_msg="u")
+        assert np.all(tc.s[0] == 0.0) and np.all(tp.s[0] == 0.0)

@@ -9,6 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import pdtilc_pin as p
+from pdtilc_pin.surface import DEFAULT_STEP_GAIN, MIN_EPS
 
 
 @pytest.fixture(params=[1 / 7, 0.5, 0.7], ids=["lam=1/7", "lam=0.5", "lam=0.7"])
@@ -56,20 +57,88 @@ def test_sdot_is_time_derivative_of_s(surface):
 
 
 def test_regularised_dphi_is_finite_at_zero(surface):
-    c, a, b, lam, eps = surface.c, surface.a, surface.b, surface.lam, surface.eps
-    value = surface.dphi(np.array([0.0]))[0]
+    reg = surface.at_step(1e-3)
+    c, a, b, lam, eps = reg.c, reg.a, reg.b, reg.lam, reg.eps
+    value = reg.dphi(np.array([0.0]))[0]
     assert np.isfinite(value)
     assert value == pytest.approx(c * a * (1 - lam) * eps ** (-lam), rel=1e-12)
     # Below ε the singular term is frozen at ε^(−λ); above it φ' follows the exact formula.
     tiny = np.array([eps / 10, eps / 2])
     np.testing.assert_allclose(
-        surface.dphi(tiny), c * (a * (1 - lam) * eps ** (-lam) + b * (1 + lam) * tiny**lam), rtol=1e-12
+        reg.dphi(tiny), c * (a * (1 - lam) * eps ** (-lam) + b * (1 + lam) * tiny**lam), rtol=1e-12
     )
-    bigger = 10 * surface.eps
-    exact = surface.c * (
-        surface.a * (1 - surface.lam) * bigger ** (-surface.lam) + surface.b * (1 + surface.lam) * bigger**surface.lam
-    )
-    assert surface.dphi(np.array([bigger]))[0] == pytest.approx(exact, rel=1e-12)
+    bigger = 10 * eps
+    exact = c * (a * (1 - lam) * bigger ** (-lam) + b * (1 + lam) * bigger**lam)
+    assert reg.dphi(np.array([bigger]))[0] == pytest.approx(exact, rel=1e-12)
+    # φ itself is never regularised: the same values with and without ε.
+    e = np.array([-1e-3, -eps, -eps / 7, 0.0, eps / 3, 2 * eps])
+    np.testing.assert_array_equal(reg.phi(e), surface.phi(e))
+
+
+@pytest.mark.parametrize("dt", [1e-4, 1e-3, 5e-3])
+def test_step_tied_eps_caps_the_step_gain(surface, dt):
+    """ε = (c·a·(1−λ)·dt/γ)^(1/λ): the capped low-power term times dt is exactly γ at and below ε."""
+    c, b, lam = surface.c, surface.b, surface.lam
+    for gamma in (DEFAULT_STEP_GAIN, 0.03, 1.0):
+        reg = p.PredefinedTimeSurface(Ts=surface.Ts, lam=lam, eps=surface.step_eps(dt, gamma))
+        e = np.concatenate([[0.0], np.logspace(-30, 1, 300)])
+        low = (reg.dphi(e) - c * b * (1 + lam) * e**lam) * dt  # the capped term alone
+        assert np.all(low <= gamma * (1 + 1e-12))
+        np.testing.assert_allclose(low[e <= reg.eps], gamma, rtol=1e-12)
+    # A larger step or a smaller γ means a larger ε.
+    assert surface.step_eps(2 * dt) > surface.step_eps(dt) > surface.step_eps(dt, gain=10.0)
+
+
+def test_at_step_resolves_only_an_open_eps():
+    open_ = p.PredefinedTimeSurface.paper()
+    assert open_.eps is None
+    resolved = open_.at_step(1e-3)
+    assert resolved.eps == pytest.approx((open_.c * 1.4 * 0.5 * 1e-3 / DEFAULT_STEP_GAIN) ** 2, rel=1e-12)
+    assert resolved.at_step(1e-2) is resolved
+    fixed = p.PredefinedTimeSurface(Ts=8.0, eps=1e-6)
+    assert fixed.at_step(1e-3) is fixed
+    # Tiny λ: the rule underflows; ε stays at MIN_EPS so φ' stays finite.
+    small = p.PredefinedTimeSurface(Ts=8.0, lam=0.005).at_step(1e-6)
+    assert small.eps == MIN_EPS and np.isfinite(small.dphi(0.0))
+    with pytest.raises(p.ParameterError, match=r"dt must be > 0 \[s\], got 0\.0"):
+        open_.step_eps(0.0)
+    with pytest.raises(p.ParameterError, match=r"step gain γ must be > 0, got -1"):
+        open_.step_eps(1e-3, gain=-1)
+
+
+def test_dphi_is_the_derivative_of_phi_down_to_eps(surface):
+    """Finite differences near 0: φ' = dφ/de wherever |e| > ε, continuous at ε, frozen below."""
+    reg = p.PredefinedTimeSurface(Ts=surface.Ts, lam=surface.lam, eps=1e-9)
+    e = np.logspace(-8, -1, 40)
+    h = 1e-4 * e
+    for sign in (1.0, -1.0):
+        x = sign * e
+        fd = (reg.phi(x + h) - reg.phi(x - h)) / (2 * h)
+        np.testing.assert_allclose(reg.dphi(x), fd, rtol=1e-6)
+    below = np.array([0.0, 1e-12, 5e-10, -1e-9])
+    high = reg.c * reg.b * (1 + reg.lam) * np.abs(below) ** reg.lam  # the b-term, never regularised
+    np.testing.assert_allclose(reg.dphi(below) - high, reg.c * reg.a * (1 - reg.lam) * 1e-9 ** (-reg.lam), rtol=1e-12)
+    assert reg.dphi(1e-9 * (1 + 1e-9)) == pytest.approx(reg.dphi(1e-9), rel=1e-8)
+
+
+def test_phi_dphi_is_odd_and_even_and_zero_at_zero(surface):
+    reg = surface.at_step(1e-3)
+    e = np.array([0.0, 1e-300, 1e-20, 3e-7, 0.4, 12.0])
+    phi, dphi = reg.phi_dphi(e)
+    np.testing.assert_array_equal(reg.phi_dphi(-e)[0], -phi)
+    np.testing.assert_array_equal(reg.phi_dphi(-e)[1], dphi)
+    assert phi[0] == 0.0 and np.all(phi[1:] > 0.0) and np.all(np.isfinite(dphi))
+    np.testing.assert_array_equal(phi, reg.phi(e))
+    np.testing.assert_array_equal(dphi, reg.dphi(e))
+
+
+def test_surface_starts_at_zero_when_regularised(surface):
+    reg = surface.at_step(1e-3)
+    rng = np.random.default_rng(3)
+    e0 = np.concatenate([[0.0, reg.eps, -reg.eps / 3], rng.uniform(-1e-6, 1e-6, 20), rng.uniform(-20, 20, 20)])
+    ed0 = rng.uniform(-5, 5, e0.size)
+    s0 = reg.initial_value(e0, ed0)
+    np.testing.assert_array_equal(reg.value(0.0, e0, ed0, s0), 0.0)
 
 
 def test_unregularised_dphi_is_singular():
@@ -126,7 +195,7 @@ def test_bound_below_ts_for_huge_errors(surface):
         ({"Ts": -1.0}, r"Ts must be > 0, got -1\.0"),
         ({"Ts": 8.0, "a": -1.4}, r"a must be > 0, got -1\.4"),
         ({"Ts": 8.0, "alpha": 0.0}, r"alpha must be > 0"),
-        ({"Ts": 8.0, "eps": -1e-3}, r"eps \(ε\) must be >= 0, got -0\.001"),
+        ({"Ts": 8.0, "eps": -1e-3}, r"eps \(ε\) must be None \(tied to dt\) or a finite number >= 0, got -0\.001"),
         ({"Ts": float("nan")}, r"Ts must be a finite number, got nan"),
         ({"Ts": 8.0, "t_delta": -1.0}, r"t_delta must be None or > 0"),
     ],

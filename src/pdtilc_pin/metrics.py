@@ -1,11 +1,11 @@
-"""Per-trial figures: the paper's mean absolute error after Ts, settling, torque, ρ.
+"""Per-trial figures: the paper's mean absolute error after Ts, settling, torque, its smoothness, ρ.
 
 All are computed from a :class:`~pdtilc_pin.simulate.Trial` on its sample grid.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -14,7 +14,7 @@ from .exceptions import ResultFormatError
 from .simulate import Trial
 from .surface import PredefinedTimeSurface
 
-__all__ = ["DEFAULT_SETTLE_TOL", "DEFAULT_TRANSIENT_S", "TrialMetrics", "trial_metrics"]
+__all__ = ["DEFAULT_SETTLE_TOL", "DEFAULT_TRANSIENT_S", "TrialMetrics", "torque_steps", "trial_metrics"]
 
 DEFAULT_SETTLE_TOL = 1e-3
 """|e| [rad] below which a joint counts as settled (measured settling time)."""
@@ -36,6 +36,10 @@ class TrialMetrics:
         settling_bound: (2·Ts/π)·arctan(√(b/a)·|e0|^λ) for this trial's e(0) [s].
         peak_torque: max |u| over the trial [N·m].
         peak_torque_after_transient: max |u| over [transient_s, T] [N·m] (NaN if T < transient_s).
+        max_torque_step_after_transient: max |u(t_{i+1}) − u(t_i)| over samples t_i ≥ transient_s
+            [N·m] (NaN if fewer than two samples there): a chattering law shows here first.
+        torque_variation_after_transient: Σ |u(t_{i+1}) − u(t_i)| over the same samples [N·m],
+            the total variation of u there.
         rho_max: max over the trial of ρ((I − M⁻¹·H2)⁻¹) (a scalar).
         settle_tol, transient_s: the thresholds used [rad], [s].
 
@@ -51,6 +55,8 @@ class TrialMetrics:
     rho_max: float
     settle_tol: float
     transient_s: float
+    max_torque_step_after_transient: list[float] = field(default_factory=list)
+    torque_variation_after_transient: list[float] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, object]:
         """Plain dict (JSON-ready; inf is written as the string "inf")."""
@@ -58,11 +64,18 @@ class TrialMetrics:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> TrialMetrics:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of :meth:`to_dict`; the torque-smoothness keys may be missing (older saves: NaN)."""
         names = {f.name for f in fields(cls)}
+        d = dict(d)
+        for key in _ADDED_KEYS:
+            if key not in d and "peak_torque" in d:
+                d[key] = [float("nan")] * len(d["peak_torque"])
         if set(d) != names:
             raise ResultFormatError(f"trial metrics have keys {sorted(d)}; expected {sorted(names)}")
         return cls(**{k: _unjson(v) for k, v in d.items()})
+
+
+_ADDED_KEYS = ("max_torque_step_after_transient", "torque_variation_after_transient")
 
 
 def _jsonable(v: object) -> object:
@@ -79,6 +92,16 @@ def _unjson(v: Any) -> Any:
     if isinstance(v, str):
         return float(v)
     return v
+
+
+def torque_steps(t: np.ndarray, u: np.ndarray, start: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per joint, (max, sum) of |u(t_{i+1}) − u(t_i)| over the samples with t_i ≥ start [N·m] (NaN if none)."""
+    first = int(np.searchsorted(t, start - 1e-12))
+    if len(t) - first < 2:
+        nan = np.full(u.shape[1], np.nan)
+        return nan, nan.copy()
+    steps = np.abs(np.diff(u[first:], axis=0))
+    return steps.max(axis=0), steps.sum(axis=0)
 
 
 def settling_times(t: np.ndarray, e: np.ndarray, tol: float) -> np.ndarray:
@@ -105,6 +128,7 @@ def trial_metrics(
     after = trial.t >= surface.Ts - 1e-12
     late = trial.t >= transient_s - 1e-12
     abs_e = np.abs(trial.e)
+    step_max, variation = torque_steps(trial.t, trial.u, transient_s)
     return TrialMetrics(
         mae_after_ts=abs_e[after].mean(axis=0).tolist(),
         max_error_after_ts=abs_e[after].max(axis=0).tolist(),
@@ -118,4 +142,6 @@ def trial_metrics(
         rho_max=float(np.max(trial.rho)),
         settle_tol=float(settle_tol),
         transient_s=float(transient_s),
+        max_torque_step_after_transient=step_max.tolist(),
+        torque_variation_after_transient=variation.tolist(),
     )

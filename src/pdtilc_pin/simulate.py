@@ -139,6 +139,7 @@ def simulate_trial(
     if not np.all(np.isfinite(x0)):
         raise ParameterError(f"initial state must be finite, got {x0.tolist()}")
     steps = grid.steps
+    surface = surface.at_step(grid.dt)  # ε tied to the step where the surface leaves it open
     if u_memory is None:
         u_memory = np.zeros((steps + 1, n))
     if u_memory.shape != (steps + 1, n):
@@ -280,14 +281,12 @@ def _run_python(
     )
     model, data = robot.model, robot.data
     K = law.acceleration_gain
-    c, a, b, lam, alpha, eps = surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps
+    alpha = surface.alpha
 
     def stage(q: np.ndarray, v: np.ndarray, j: int) -> tuple[np.ndarray, ...]:
         e = q - qd[j]
         ed = v - vd[j]
-        ae = np.abs(e)
-        phi = c * np.sign(e) * (a * ae ** (1.0 - lam) + b * ae ** (1.0 + lam))
-        dphi = c * (a * (1.0 - lam) * np.maximum(ae, eps) ** (-lam) + b * (1.0 + lam) * ae**lam)
+        phi, dphi = surface.phi_dphi(e)
         w = s0 * decay[j]
         s = ed + phi - w
         sdot_rest = -ad[j] + dphi * ed + alpha * w

@@ -4,7 +4,7 @@ With ``sig(x)^p = |x|^p·sign(x)`` and ``e = q − q_d`` [rad]::
 
     c     = π / (2·λ·Ts·√(a·b))                                   [1/s]
     φ(e)  = c·(a·sig(e)^(1−λ) + b·sig(e)^(1+λ))                    [rad/s]
-    φ'(e) = c·(a·(1−λ)·max(|e|, ε)^(−λ) + b·(1+λ)·|e|^λ)           [1/s]
+    φ'(e) = c·(a·(1−λ)·|e|^(−λ) + b·(1+λ)·|e|^λ)                   [1/s]
     S0    = ė(0) + φ(e(0))
     S(t)  = ė(t) + φ(e(t)) − S0·exp(−α·t)      (exponential dropped for t > tΔ)
     Ṡ(t)  = ë(t) + φ'(e)·ė(t) + α·S0·exp(−α·t)
@@ -12,21 +12,38 @@ With ``sig(x)^p = |x|^p·sign(x)`` and ``e = q − q_d`` [rad]::
 S(0) = 0 whatever the initial state. On S ≡ 0, once the exponential has died out,
 each joint obeys ė = −φ(e) and reaches e = 0 at
 ``t_s(e0) = (2·Ts/π)·arctan(√(b/a)·|e0|^λ) < Ts``: Ts is the predefined time.
+
+Regularisation. φ'(e) ~ |e|^(−λ) is unbounded at 0, and the law feeds it back through
+Ṡ (the H2·φ'(e)·ė term): with a fixed step dt the closed loop has a fast mode in which ė
+relaxes at rate φ'(e), and an explicit step resolves it only while φ'(e)·dt stays O(1)
+(RK4: stable for φ'·dt < 2.785). So φ' is capped where that product reaches γ::
+
+    φ'_ε(e) = c·(a·(1−λ)·max(|e|, ε)^(−λ) + b·(1+λ)·|e|^λ),   ε = (c·a·(1−λ)·dt/γ)^(1/λ)
+
+(:meth:`PredefinedTimeSurface.step_eps`, γ = :data:`DEFAULT_STEP_GAIN`), while φ in S keeps the
+paper's exact form. Below ε, φ'_ε is not the derivative of φ: the cap acts on the derivative
+(H2) channel only, whose loop gain is φ'·dt; the proportional (H1) channel meets φ's slope
+through (H1/H2)·φ'·dt, too small to matter above rounding. The exact φ keeps the
+finite-time (super-linear) attraction near 0, which sets the error floor: a smooth φ
+with a bounded slope, consistent with φ', measured a floor 30–100× higher (docs/numerics.md).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .exceptions import ParameterError
 
-__all__ = ["PredefinedTimeSurface"]
+__all__ = ["DEFAULT_STEP_GAIN", "MIN_EPS", "PredefinedTimeSurface"]
 
-DEFAULT_EPS = 1e-9
-"""Default regularisation of |e|^(−λ) in φ' [rad]: far below any error the integrator resolves."""
+DEFAULT_STEP_GAIN = 0.1
+"""γ: the default ε makes the capped φ'(0)·dt equal γ (docs/numerics.md has the study that chose it)."""
+
+MIN_EPS = 1e-100
+"""Lower bound [rad] of the step-tied ε (for small λ the rule would underflow to 0, leaving φ' singular)."""
 
 
 @dataclass(frozen=True)
@@ -40,7 +57,9 @@ class PredefinedTimeSurface:
         alpha: decay rate α of the initial-value term S0·exp(−α·t) [1/s].
         t_delta: time [s] after which the exponential term is dropped (paper's tΔ);
             None keeps it for the whole trial, which avoids the jump of S at tΔ.
-        eps: regularisation ε [rad] of the singular |e|^(−λ) in φ'; ε = 0 leaves it singular.
+        eps: the |e| [rad] below which φ' is frozen at its value at ε (module docstring); ε = 0
+            leaves φ' singular at 0. None (default) ties ε to the integration step: a trial
+            runs with :meth:`at_step` (dt), while :meth:`dphi` called directly uses ε = 0.
 
     """
 
@@ -50,10 +69,10 @@ class PredefinedTimeSurface:
     b: float = 1.0
     alpha: float = 100.0
     t_delta: float | None = None
-    eps: float = DEFAULT_EPS
+    eps: float | None = None
 
     def __post_init__(self) -> None:
-        for name in ("Ts", "lam", "a", "b", "alpha", "eps"):
+        for name in ("Ts", "lam", "a", "b", "alpha"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise ParameterError(f"surface {name} must be a finite number, got {value!r}")
@@ -65,8 +84,11 @@ class PredefinedTimeSurface:
         for name in ("Ts", "a", "b", "alpha"):
             if getattr(self, name) <= 0.0:
                 raise ParameterError(f"surface {name} must be > 0, got {getattr(self, name)!r}")
-        if self.eps < 0.0:
-            raise ParameterError(f"surface eps (ε) must be >= 0, got {self.eps!r}")
+        eps = self.eps
+        if eps is not None and (
+            isinstance(eps, bool) or not isinstance(eps, (int, float)) or not math.isfinite(eps) or eps < 0.0
+        ):
+            raise ParameterError(f"surface eps (ε) must be None (tied to dt) or a finite number >= 0, got {eps!r}")
         if self.t_delta is not None and (not isinstance(self.t_delta, (int, float)) or not self.t_delta > 0.0):
             raise ParameterError(f"surface t_delta must be None or > 0 [s], got {self.t_delta!r}")
 
@@ -80,18 +102,46 @@ class PredefinedTimeSurface:
         """Gain c = π / (2·λ·Ts·√(a·b)) [1/s]."""
         return math.pi / (2.0 * self.lam * self.Ts * math.sqrt(self.a * self.b))
 
-    def phi(self, e: np.typing.ArrayLike) -> np.ndarray:
-        """φ(e) = c·(a·sig(e)^(1−λ) + b·sig(e)^(1+λ)) [rad/s]."""
+    def step_eps(self, dt: float, gain: float = DEFAULT_STEP_GAIN) -> float:
+        """ε = (c·a·(1−λ)·dt/γ)^(1/λ) [rad], at least :data:`MIN_EPS`: the |e| where the capped term·dt = γ.
+
+        Then max φ'_ε·dt = γ + c·b·(1+λ)·|e|^λ·dt, the b-term being negligible near 0.
+        """
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ParameterError(f"dt must be > 0 [s], got {dt!r}")
+        if not (math.isfinite(gain) and gain > 0.0):
+            raise ParameterError(f"the step gain γ must be > 0, got {gain!r}")
+        return max(MIN_EPS, (self.c * self.a * (1.0 - self.lam) * dt / gain) ** (1.0 / self.lam))
+
+    def at_step(self, dt: float) -> PredefinedTimeSurface:
+        """The surface with ε resolved for step dt [s]: itself when ε is set, else ε = :meth:`step_eps`."""
+        return self if self.eps is not None else replace(self, eps=self.step_eps(dt))
+
+    def phi_dphi(self, e: np.typing.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """(φ(e) [rad/s], φ'_ε(e) [1/s]) element-wise, as in the module docstring.
+
+        The same arithmetic, in the same order, as ``pdtilc::Surface::phi`` (``_kernel/surface.hpp``):
+        one power p = |e|^λ, |e|^(1−λ) = |e|/p and max(|e|, ε)^(−λ) = 1/max(p, ε^λ).
+        ε = None counts as 0 here (φ'(0) = inf).
+        """
         e = np.asarray(e, dtype=float)
         ae = np.abs(e)
-        return self.c * np.sign(e) * (self.a * ae ** (1.0 - self.lam) + self.b * ae ** (1.0 + self.lam))
+        c, a, b, lam = self.c, self.a, self.b, self.lam
+        epsl = (0.0 if self.eps is None else float(self.eps)) ** lam
+        p = ae**lam
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mag = c * (a * ae / p + b * ae * p)
+            dphi = c * (a * (1.0 - lam) / np.maximum(p, epsl) + b * (1.0 + lam) * p)
+        phi = np.where(ae > 0.0, np.where(e < 0.0, -mag, mag), 0.0)
+        return phi, dphi
+
+    def phi(self, e: np.typing.ArrayLike) -> np.ndarray:
+        """φ(e) = c·(a·sig(e)^(1−λ) + b·sig(e)^(1+λ)) [rad/s]."""
+        return self.phi_dphi(e)[0]
 
     def dphi(self, e: np.typing.ArrayLike) -> np.ndarray:
-        """φ'(e) = c·(a·(1−λ)·max(|e|, ε)^(−λ) + b·(1+λ)·|e|^λ) [1/s], finite at 0 when ε > 0."""
-        ae = np.abs(np.asarray(e, dtype=float))
-        with np.errstate(divide="ignore"):
-            low = np.maximum(ae, self.eps) ** (-self.lam)
-        return self.c * (self.a * (1.0 - self.lam) * low + self.b * (1.0 + self.lam) * ae**self.lam)
+        """φ'_ε(e) = c·(a·(1−λ)·max(|e|, ε)^(−λ) + b·(1+λ)·|e|^λ) [1/s], finite at 0 when ε > 0."""
+        return self.phi_dphi(e)[1]
 
     def decay(self, t: np.typing.ArrayLike) -> np.ndarray:
         """exp(−α·t), or 0 after tΔ: the weight of S0 in S at time t [s]."""

@@ -162,7 +162,7 @@ class ExperimentConfig:
     b: float = 1.0
     alpha: float = 100.0
     t_delta: float | None = None
-    eps: float = 1e-9
+    eps: float | None = None  # None: tied to dt (PredefinedTimeSurface.step_eps)
     H1: Any = None
     H2: Any = None
     margin: float = 25.0
@@ -271,7 +271,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         b=sur.number("b", 1.0, lo=0.0, lo_open=True) or 1.0,
         alpha=sur.number("alpha", 100.0, lo=0.0, lo_open=True) or 100.0,
         t_delta=t_delta,
-        eps=sur.number("eps", 1e-9, lo=0.0) or 0.0,
+        eps=sur.number("eps", None, lo=0.0),
         H1=gains.matrix("H1"),
         H2=gains.matrix("H2"),
         margin=gains.number("margin", 25.0, lo=0.5, lo_open=True) or 25.0,

@@ -14,7 +14,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..results import ILCResult  # noqa: E402
 
-__all__ = ["plot_control", "plot_mae", "plot_settling", "plot_tracking", "write_figures"]
+__all__ = ["plot_control", "plot_error_log", "plot_mae", "plot_settling", "plot_tracking", "write_figures"]
 
 
 MAX_POINTS = 4000
@@ -152,6 +152,29 @@ def plot_settling(result: ILCResult, path: Path, title: str) -> Path:
     return path
 
 
+def plot_error_log(result: ILCResult, trials: Sequence[int], path: Path, title: str) -> Path:
+    """Worst joint's |e(t)| against t, log scale, one line per trial: convergence before Ts."""
+    trials = [k for k in trials if 1 <= k <= len(result)]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for c, k in enumerate(trials):
+        trial = result.trials[k - 1]
+        sl = _thin(len(trial.t))
+        worst = np.abs(trial.e).max(axis=1)
+        # |e| = 0 exactly has no logarithm: draw it at the double-precision floor.
+        ax.semilogy(trial.t[sl], np.maximum(worst[sl], 1e-16), lw=0.9, color=f"C{c}", label=f"trial {k}")
+    ax.axvline(result.surface.Ts, color="r", lw=0.8, ls=":", label="Ts")
+    ax.axhline(result.metrics[0].settle_tol, color="k", lw=0.7, ls="--", label="settling tolerance")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max over joints |e(t)| [rad]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_figures(
     out: Path,
     results: Mapping[str, ILCResult],
@@ -180,5 +203,6 @@ def write_figures(
             )
         )
         paths.append(plot_settling(result, out / f"{slug}_settling.png", f"{label}: settling time vs bound"))
+        paths.append(plot_error_log(result, picks, out / f"{slug}_error_log.png", f"{label}: |e(t)|, log scale"))
     paths.append(plot_mae(results, out / "mae_vs_trial.png", mae_threshold))
     return paths

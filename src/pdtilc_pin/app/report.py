@@ -9,7 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..metrics import TrialMetrics
 from ..results import ILCResult
+from ..surface import PredefinedTimeSurface
 
 __all__ = ["Claim", "console_table", "markdown_table", "write_report"]
 
@@ -48,6 +50,7 @@ def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
     head = ["trial"]
     head += [f"mean|e| j{j + 1} [rad]" for j in range(n)]
     head += ["max|e| after Ts [rad]", "settling [s] (bound)", "peak |u| after transient [N·m]", "max ρ"]
+    head += ["peak |u| [N·m]", "max step |Δu| after transient [N·m]", "TV(u) after transient [N·m]"]
     rows = []
     for k, m in enumerate(result.metrics, start=1):
         settle = ", ".join(
@@ -63,8 +66,22 @@ def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
                 ", ".join(f"{x:.1f}" for x in m.peak_torque_after_transient),
                 f"{m.rho_max:.4f}",
             ]
+            + _torque_cells(m)
         )
     return head, rows
+
+
+def _torque_cells(m: TrialMetrics) -> list[str]:
+    """Cells: whole-trial peak |u| per joint (t = 0 in); largest step, total variation of u after the transient."""
+
+    def worst(values: list[float]) -> str:
+        return _fmt(max(values)) if values and not any(math.isnan(x) for x in values) else "n/a"
+
+    return [
+        ", ".join(f"{x:.1f}" for x in m.peak_torque),
+        worst(m.max_torque_step_after_transient),
+        worst(m.torque_variation_after_transient),
+    ]
 
 
 def _cell(text: str) -> str:
@@ -88,6 +105,15 @@ def console_table(result: ILCResult) -> str:
     return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
 
 
+def _eps_text(meta: dict) -> str:
+    """ε as given, or the step-tied value (c·a·(1−λ)·dt/γ)^(1/λ) when the surface left it open."""
+    eps = meta["surface"]["eps"]
+    if eps is not None:
+        return f"{eps:g} rad"
+    tied = PredefinedTimeSurface(**meta["surface"]).at_step(float(meta["dt"])).eps
+    return f"{tied:.3g} rad (tied to dt: (c·a·(1−λ)·dt/γ)^(1/λ))"
+
+
 def _setup_lines(result: ILCResult) -> list[str]:
     meta = result.meta
     s = meta["surface"]
@@ -95,7 +121,7 @@ def _setup_lines(result: ILCResult) -> list[str]:
     lines = [
         f"- robot: `{meta['robot']}` ({len(meta['joint_names'])} joints: {', '.join(meta['joint_names'])})",
         f"- surface: Ts = {s['Ts']} s, λ = {s['lam']:.6g}, a = {s['a']}, b = {s['b']}, α = {s['alpha']}, "
-        f"tΔ = {s['t_delta'] if s['t_delta'] is not None else 'never (exponential kept)'}, ε = {s['eps']:g}",
+        f"tΔ = {s['t_delta'] if s['t_delta'] is not None else 'never (exponential kept)'}, ε = {_eps_text(meta)}",
         f"- trials: {len(result)}, duration T = {meta['duration']} s, fixed-step RK4 at dt = {meta['dt']} s",
         f"- initial states: {'seed ' + str(meta['seed']) if meta.get('seed') is not None else 'explicit'}",
         f"- disturbance: {meta.get('disturbance') or 'none'}",
