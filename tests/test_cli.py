@@ -29,6 +29,7 @@ def test_paper_writes_results_figures_and_report(paper_out):
         "case1_tracking.png",
         "case1_control_trial3.png",
         "case2_tracking_trial3.png",
+        "case1_error_log.png",
         "trials.html",
     ):
         assert (paper_out / name).is_file(), name
@@ -42,6 +43,8 @@ def test_paper_writes_results_figures_and_report(paper_out):
         "settling_bound",
         "peak_torque",
         "peak_torque_after_transient",
+        "max_torque_step_after_transient",
+        "torque_variation_after_transient",
         "rho_max",
     } <= set(doc["trials"][0])
 
@@ -54,6 +57,8 @@ def test_report_sets_claims_beside_measurements(paper_out):
     assert "torque below 60 N·m" in report and "**NOT met**" in report
     assert "λ = 1/7, T = 10 s" in report and "T = 30 s (Table 2)" in report
     assert "![mae_vs_trial](mae_vs_trial.png)" in report
+    assert "peak \\|u\\| [N·m]" in report and "max step \\|Δu\\| after transient" in report
+    assert "tied to dt" in report  # the ε the run used
 
 
 def test_paper_prints_the_table(capsys, tmp_path):
