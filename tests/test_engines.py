@@ -31,10 +31,9 @@ def _gains_for(robot: p.Robot) -> p.PDTypeILC:
 
 
 @requires_kernel
-# Not every arm: near e = 0 the law's φ'(e) ~ |e|^(−λ) amplifies rounding, so on a light,
-# stiffly tuned arm (kinova, 4.4 kg, H2 = 10·max eig M) the engines drift apart to ~1e-6 relative
-# in q̈ by the second trial — the same arithmetic, in another order. See test_paper_case_engines_agree.
-@pytest.mark.parametrize("name", ["two_link", "ur5", "panda"])
+# kinova (4.4 kg, H2 = 10·max eig M) drifted apart to ~1e-6 relative in q̈ while φ' was frozen only
+# below 1e-9 rad; with ε tied to dt (docs/numerics.md) it agrees like the others.
+@pytest.mark.parametrize("name", ["two_link", "ur5", "panda", "kinova"])
 def test_compiled_matches_python(name):
     robot = p.load_robot(name)
     n = robot.nv
