@@ -1,7 +1,7 @@
 """Numerics near e = 0: how the regularisation of φ' sets the error floor, torque smoothness, sensitivity.
 
     python benchmarks/study_numerics.py [--json benchmarks/numerics_study.json] [--md benchmarks/numerics_study.md]
-                                        [--docs docs/numerics.md] [--quick]
+                                        [--docs docs/numerics.md] [--quick] [--from-json FILE]
 
 For λ ∈ {1/7, 0.5, 0.7} on the paper's experiment (two_link, Case 1, 20 s trials, seed 0)
 and on UR5, Panda and kinova with the ``pdtilc run`` defaults, and for each regularisation:
@@ -241,8 +241,9 @@ def _lam(lam: float) -> str:
     return "1/7" if math.isclose(lam, 1 / 7) else f"{lam:g}"
 
 
-def _mark(value: float, goal: float) -> str:
-    return f"{value:.2g}" if value <= goal else f"**{value:.2g}**"
+def _mark(value: float, goal: float, digits: int = 2) -> str:
+    text = f"{value:.{digits}g}"
+    return text if value <= goal else f"**{text}**"
 
 
 def markdown(doc: dict) -> str:
@@ -266,7 +267,7 @@ def markdown(doc: dict) -> str:
         s = r["sensitivity"]
         lines.append(
             f"| {r['case']} | {_lam(r['lam'])} | {rule} | {r['eps']:.2g} | "
-            f"{_mark(r['floor'], floor_goal)} | {_mark(r['peak_ratio'], g['peak_ratio'])} | "
+            f"{_mark(r['floor'], floor_goal)} | {_mark(r['peak_ratio'], g['peak_ratio'], 3)} | "
             f"{_mark(r['step_ratio'], g['step_ratio'])} | {_mark(r['rise'], g['rise'])} | "
             f"{s['dq']:.1e}, {s['du']:.1e} | {r['id_peak']:.1f} |"
         )
@@ -319,9 +320,13 @@ def main() -> None:
     ap.add_argument("--md", type=Path, default=root / "benchmarks" / "numerics_study.md")
     ap.add_argument("--docs", type=Path, default=root / "docs" / "numerics.md")
     ap.add_argument("--quick", action="store_true", help="fewer γ, trials and shorter engine comparisons")
+    ap.add_argument("--from-json", type=Path, help="write the tables from a saved study instead of running it")
     args = ap.parse_args()
-    doc = study(args.quick)
-    args.json.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    if args.from_json:
+        doc = json.loads(args.from_json.read_text(encoding="utf-8"))
+    else:
+        doc = study(args.quick)
+        args.json.write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     table = markdown(doc)
     args.md.write_text(table, encoding="utf-8")
     if args.docs.is_file():
