@@ -25,7 +25,7 @@ paper's exact form. Below ε, φ'_ε is not the derivative of φ: the cap acts o
 (H2) channel only, whose loop gain is φ'·dt; the proportional (H1) channel meets φ's slope
 through (H1/H2)·φ'·dt, too small to matter above rounding. The exact φ keeps the
 finite-time (super-linear) attraction near 0, which sets the error floor: a smooth φ
-with a bounded slope, consistent with φ', measured a floor 30–100× higher (docs/numerics.md).
+with a bounded slope, consistent with φ', measured a floor about 100× higher (docs/numerics.md).
 """
 
 from __future__ import annotations

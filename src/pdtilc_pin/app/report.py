@@ -11,7 +11,7 @@ import numpy as np
 
 from ..metrics import TrialMetrics
 from ..results import ILCResult
-from ..surface import PredefinedTimeSurface
+from ..surface import DEFAULT_STEP_GAIN, PredefinedTimeSurface
 
 __all__ = ["Claim", "console_table", "markdown_table", "write_report"]
 
@@ -111,7 +111,7 @@ def _eps_text(meta: dict) -> str:
     if eps is not None:
         return f"{eps:g} rad"
     tied = PredefinedTimeSurface(**meta["surface"]).at_step(float(meta["dt"])).eps
-    return f"{tied:.3g} rad (tied to dt: (c·a·(1−λ)·dt/γ)^(1/λ))"
+    return f"{tied:.3g} rad (tied to dt: (c·a·(1−λ)·dt/γ)^(1/λ), γ = {DEFAULT_STEP_GAIN:g})"
 
 
 def _setup_lines(result: ILCResult) -> list[str]:
