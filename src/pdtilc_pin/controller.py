@@ -97,6 +97,8 @@ class Controller:
             raise ParameterError(
                 f"acceleration cutoff must be a number in (0, {0.5 / period:g}) Hz (below Nyquist), got {cutoff!r}"
             )
+        # ε tied to the control period where the surface leaves it open, as in the simulated digital mode.
+        surface = surface.at_step(period)
         self.robot, self.reference, self.surface, self.law = robot, reference, surface, law
         self.grid = TimeGrid(float(duration), float(period))
         self.acceleration, self.cutoff = acceleration, float(cutoff)

@@ -152,6 +152,7 @@ def simulate_trial(
     if not np.all(np.isfinite(x0)):
         raise ParameterError(f"initial state must be finite, got {x0.tolist()}")
     steps = grid.steps
+    surface = surface.at_step(grid.dt)  # ε tied to the step where the surface leaves it open
     if u_memory is None:
         u_memory = np.zeros((steps + 1, n))
     if u_memory.shape != (steps + 1, n):
@@ -413,9 +414,10 @@ def _run_python(
     def stage(q: np.ndarray, v: np.ndarray, j: int) -> tuple[np.ndarray, ...]:
         e = q - qd[j]
         ed = v - vd[j]
+        phi, dphi = surface.phi_dphi(e)
         w = s0 * decay[j]
-        s = ed + surface.phi(e) - w
-        rest = -ad[j] + surface.dphi(e) * ed + alpha * w
+        s = ed + phi - w
+        rest = -ad[j] + dphi * ed + alpha * w
         m = pin.crba(model, data, q)
         m = np.triu(m) + np.triu(m, 1).T
         h = pin.nonLinearEffects(model, data, q, v).copy()
