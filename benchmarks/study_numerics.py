@@ -33,12 +33,12 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from pdtilc_pin.reference import sample_reference
 
 import pdtilc_pin as p
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import run_experiment
 from pdtilc_pin.app.paper import PaperSetup, run_paper_case
+from pdtilc_pin.references import sample_reference
 from pdtilc_pin.surface import DEFAULT_STEP_GAIN
 
 LAMBDAS = (1.0 / 7.0, 0.5, 0.7)

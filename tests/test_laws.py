@@ -35,7 +35,7 @@ def _paper_run(name: str, trials: int = 4, duration: float = 4.0, engine: str = 
 
 
 def test_registry_lists_the_shipped_laws():
-    assert list(LAWS) == ["paper", "arimoto", "pd", "computed_torque"]
+    assert list(LAWS) == ["paper", "arimoto", "pd", "computed_torque", "realisable"]
     for name, cls in LAWS.items():
         assert cls.name == name and cls.summary
         assert get_law(name) is cls
@@ -87,7 +87,8 @@ def test_every_law_builds_defaults_for_any_arm_and_saves_its_parameters(name, ro
 
 @pytest.mark.parametrize("name", LEARNING)
 def test_learning_laws_reduce_the_error_on_the_paper_arm(name):
-    result = _paper_run(name, trials=5)
+    # The realisable law's default nominal feedforward tracks from trial 1; model-free, it must learn.
+    result = _paper_run(name, trials=5, **({"feedforward": 0} if name == "realisable" else {}))
     worst = result.mae_after_ts.max(axis=1)
     assert worst[-1] < worst[0] / 20, worst
     assert np.all(worst[2:] <= worst[1] * 1.05), worst
@@ -177,6 +178,8 @@ def test_q_filter_is_zero_phase_and_low_pass():
     assert np.abs(out[middle, 1]).max() < 0.02  # 80 Hz: |H|² of a 2nd-order Butterworth at 8× cutoff ≈ 2.4e-4
     with pytest.raises(p.ParameterError, match=r"Q-filter cutoff 600 Hz must be below the Nyquist frequency 500 Hz"):
         QFilter(600.0).apply(np.zeros((10, 1)), dt)
+    with pytest.raises(p.ParameterError, match=r"Q-filter cutoff 0.1 Hz is below half a cycle over the trial \(2 s\)"):
+        QFilter(0.1).apply(np.zeros((2001, 1)), dt)
 
 
 def test_q_filter_smooths_the_learned_memory():

@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from pdtilc_pin.reference import sample_reference
 
 import pdtilc_pin as p
 from pdtilc_pin import kernel
 from pdtilc_pin.app.paper import LAMBDA_READINGS, PaperSetup, run_paper_case
+from pdtilc_pin.references import sample_reference
 
 requires_kernel = pytest.mark.skipif(kernel.kernel_status() != "compiled", reason=kernel.kernel_status())
 TRIALS = 6

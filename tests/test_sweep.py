@@ -205,7 +205,7 @@ def test_base_by_path_or_shipped_name_and_set(tmp_path):
 
 
 def test_a_diverging_run_is_a_recorded_outcome():
-    spec = parse_sweep({"base": base_doc(), "axes": {"run.dt": [0.1]}})  # RK4 at 10 Hz: diverges in trial 1
+    spec = parse_sweep({"base": base_doc(), "axes": {"initial_state.spread": [1e5]}})  # |q(0)| past the bound
     record = execute_run(_task(spec, spec.runs[0]))
     assert record.status == "diverged" and len(record.rows) == 1
     row = record.rows[0]
@@ -251,22 +251,22 @@ def _stored(tmp_path: Path, doc: dict) -> tuple[Path, object]:
 
 
 def test_summary_line_figure_and_success_rate(tmp_path):
-    out, spec = _stored(tmp_path, {"base": base_doc(), "seeds": 2, "axes": {"run.dt": [0.001, 0.1]},
+    out, spec = _stored(tmp_path, {"base": base_doc(), "seeds": 2, "axes": {"initial_state.spread": [10.0, 1e5]},
                                    "success": {"threshold": 1e-4, "from_trial": 2}})  # fmt: skip
     table, written = write_summary(out)
-    assert (out / "sweep_run_dt.png").stat().st_size > 10_000
-    assert {p.name for p in written} == {"SUMMARY.md", "summary.json", "sweep_run_dt.png"}
+    assert (out / "sweep_initial_state_spread.png").stat().st_size > 10_000
+    assert {p.name for p in written} == {"SUMMARY.md", "summary.json", "sweep_initial_state_spread.png"}
     doc = json.loads((out / "summary.json").read_text())
-    by_dt = {p["params"]["run.dt"]: p for p in doc["points"]}
-    assert by_dt[0.1]["diverged"] == 2 and by_dt[0.1]["success_rate"] == 0.0
+    by_dt = {p["params"]["initial_state.spread"]: p for p in doc["points"]}
+    assert by_dt[1e5]["diverged"] == 2 and by_dt[1e5]["success_rate"] == 0.0
     rows = read_table(out).to_pydict()  # recompute the success rate of dt = 1 ms from the rows
-    ok_runs = {k for k, dt in zip(rows["run"], rows["run.dt"]) if dt == 0.001}
+    ok_runs = {k for k, dt in zip(rows["run"], rows["initial_state.spread"]) if dt == 10.0}
     succeeded = sum(
         all(e < 1e-4 for e, k, t in zip(rows["mae_after_ts_max"], rows["run"], rows["trial"]) if k == run and t >= 2)
         for run in ok_runs
     )
-    assert by_dt[0.001]["success_rate"] == succeeded / 2
-    assert "| 0.1 | 2 | 0.0 % (0/2) |" in table
+    assert by_dt[10.0]["success_rate"] == succeeded / 2
+    assert "| 100000 | 2 | 0.0 % (0/2) |" in table
 
 
 def test_summary_heatmap_for_two_axes(tmp_path):
@@ -329,14 +329,14 @@ def cluster(tmp_path_factory):
 @pytest.mark.slow
 def test_external_scheduler_runs_the_sweep_and_resumes(tmp_path, capsys, cluster):
     address, _ = cluster
-    spec_path = write_spec(tmp_path, "seeds = 2\n", '"run.dt" = [0.001, 0.1]\n')
+    spec_path = write_spec(tmp_path, "seeds = 2\n", '"initial_state.spread" = [10.0, 1e5]\n')
     out = tmp_path / "out"
     assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address, "--summary"]) == 0
     spec = load_sweep(spec_path)
     assert_each_run_once(out, spec)
     statuses = dict(zip(read_table(out)["run"].to_pylist(), read_table(out)["status"].to_pylist()))
     assert sorted(statuses.values()) == ["diverged", "diverged", "ok", "ok"]
-    assert (out / "SUMMARY.md").is_file() and (out / "sweep_run_dt.png").is_file()
+    assert (out / "SUMMARY.md").is_file() and (out / "sweep_initial_state_spread.png").is_file()
     assert "4 written now (2 diverged, 2 ok)" in capsys.readouterr().out
     assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address]) == 0
     assert "4 already in" in capsys.readouterr().out

@@ -39,7 +39,7 @@ import pinocchio as pin
 
 from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
 from .laws import LearningLaw, Signals
-from .reference import sample_reference
+from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
 

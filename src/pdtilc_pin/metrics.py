@@ -67,7 +67,7 @@ class TrialMetrics:
         """Inverse of :meth:`to_dict`; the torque-smoothness keys may be missing (older saves: NaN)."""
         names = {f.name for f in fields(cls)}
         d = dict(d)
-        for key in _ADDED_KEYS:
+        for key in OPTIONAL_KEYS:
             if key not in d and "peak_torque" in d:
                 d[key] = [float("nan")] * len(d["peak_torque"])
         if set(d) != names:
@@ -75,7 +75,8 @@ class TrialMetrics:
         return cls(**{k: _unjson(v) for k, v in d.items()})
 
 
-_ADDED_KEYS = ("max_torque_step_after_transient", "torque_variation_after_transient")
+OPTIONAL_KEYS = ("max_torque_step_after_transient", "torque_variation_after_transient")
+"""Metrics added after format 1 was first written: a saved run without them loads with NaN."""
 
 
 def _jsonable(v: object) -> object:

@@ -29,7 +29,7 @@ import numpy as np
 
 from . import storage
 from .exceptions import OutputFolderError, PdtilcError, ResultFormatError
-from .metrics import TrialMetrics
+from .metrics import OPTIONAL_KEYS, TrialMetrics
 from .references import describe_reference, reference_from_dict
 from .simulate import Trial
 from .surface import PredefinedTimeSurface
@@ -301,6 +301,8 @@ _METRIC_FIELDS: dict[str, tuple[bool, str]] = {
     "settling_bound": (True, ""),
     "peak_torque": (True, ""),
     "peak_torque_after_transient": (True, "nan"),
+    "max_torque_step_after_transient": (True, "nan"),
+    "torque_variation_after_transient": (True, "nan"),
     "rho_max": (False, "nan inf"),
     "settle_tol": (False, ""),
     "transient_s": (False, ""),
@@ -422,6 +424,8 @@ def _read_metrics_entry(entry: object, k: int, n: int, path: Path) -> TrialMetri
     if entry.get("trial") != k:
         raise ResultFormatError(f"{path}: trials[{k - 1}] has trial = {entry.get('trial')!r}; {k} is expected")
     values = {key: v for key, v in entry.items() if key != "trial"}
+    for key in OPTIONAL_KEYS:  # older saves: NaN
+        values.setdefault(key, [math.nan] * n)
     if set(values) != set(_METRIC_FIELDS):
         missing, extra = sorted(set(_METRIC_FIELDS) - set(values)), sorted(set(values) - set(_METRIC_FIELDS))
         raise ResultFormatError(f"{path}: trial {k}'s metrics lack {missing} / have unknown {extra}")

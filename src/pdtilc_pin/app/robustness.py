@@ -87,7 +87,7 @@ def peak_inverse_dynamics(config: ExperimentConfig) -> tuple[np.ndarray, float]:
     """max_t |M(q_d)·q̈_d + h(q_d, q̇_d)| per joint [N·m] along the reference, and the robot's mass [kg]."""
     exp = build_experiment(config)
     t = np.linspace(0.0, config.duration, 2001)
-    from ..reference import sample_reference
+    from ..references import sample_reference
 
     qd, vd, ad = sample_reference(exp.reference, t, exp.robot.nv)
     tau = np.array([exp.robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, vd, ad)])

@@ -217,8 +217,19 @@ class QFilter:
                 f"Q-filter cutoff {self.cutoff_hz:g} Hz must be below the Nyquist frequency {nyquist:g} Hz "
                 f"(dt = {dt:g} s)"
             )
+        span = dt * max(len(u) - 1, 1)
+        if self.cutoff_hz * span < 0.5:
+            raise ParameterError(
+                f"Q-filter cutoff {self.cutoff_hz:g} Hz is below half a cycle over the trial ({span:g} s): "
+                f"give at least {0.5 / span:g} Hz"
+            )
         sos = butter(self.order, self.cutoff_hz / nyquist, output="sos")
-        return np.asarray(sosfiltfilt(sos, u, axis=0), dtype=float)
+        try:
+            return np.asarray(sosfiltfilt(sos, u, axis=0), dtype=float)
+        except (ValueError, np.linalg.LinAlgError) as err:
+            raise ParameterError(
+                f"Q-filter (cutoff {self.cutoff_hz:g} Hz, order {self.order}) cannot filter: {err}"
+            ) from err
 
 
 @dataclass

@@ -176,13 +176,16 @@ class RealisablePTILC(LearningLaw):
                 target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
         return (1.0 - self.gamma) * memory + self.gamma * target
 
-    def rho(self, minv: np.ndarray) -> np.ndarray:
-        """ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) with M̂ = M (the model the trial saw): |1 − γ|·… per sample."""
-        minv = np.asarray(minv, dtype=float)
-        mass = np.linalg.inv(minv)
-        eye = np.eye(self.n)
-        mat = eye - self.gamma * (mass + self.Ka) @ np.linalg.inv(mass + self.Ka)
-        return np.max(np.abs(np.linalg.eigvals(mat)), axis=-1)
+    def rho_matrix(self) -> np.ndarray:
+        """Any SPD R: with M̂ = M (the model the trial saw) the factor does not depend on μ (see contraction)."""
+        return np.eye(self.n)
+
+    def contraction(self, mu: np.ndarray) -> np.ndarray:
+        """ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) with M̂ = M: the operator is (1 − γ)·I, so ρ = |1 − γ| at every sample.
+
+        Against a plant that differs from the model the condition is in docs/digital.md.
+        """
+        return np.full(np.shape(mu)[:-1], abs(1.0 - self.gamma))
 
     def convergence_hint(self) -> str:
         """γ in (0, 2) on a good model."""
