@@ -8,7 +8,8 @@ and disturbance, built from one config; only the law changes. Per law and trial:
 - peak and RMS |u| over [transient, T] [N·m];
 
 and per law: the first trial whose worst joint's mean |e| after Ts is below 1e-3 and
-1e-5 rad, and whether that error decreases monotonically from trial 2 on.
+1e-5 rad, and whether that error decreases monotonically from trial 2 on (a rise of at most
+1 % from one trial to the next allowed: rounding at the error floor).
 """
 
 from __future__ import annotations
@@ -33,6 +34,9 @@ __all__ = ["THRESHOLDS", "Comparison", "LawOutcome", "compare_laws", "comparison
 
 THRESHOLDS = (1e-3, 1e-5)
 """Errors [rad] whose first trial below is reported (worst joint's mean |e| after Ts)."""
+
+MONOTONE_TOLERANCE = 0.01
+""""Monotone" allows a rise of this fraction from one trial to the next (rounding at the floor)."""
 
 
 @dataclass
@@ -106,7 +110,7 @@ def _outcome(name: str, result: ILCResult, diverged: str | None, wall: float) ->
         rms.append(np.sqrt(np.mean(trial.u[late] ** 2, axis=0)).tolist())
     worst = np.array([max(row) for row in mae]) if mae else np.zeros(0)
     trials_to = {f"{thr:g}": (int(np.argmax(worst < thr)) + 1 if np.any(worst < thr) else None) for thr in THRESHOLDS}
-    monotone = bool(len(worst) < 3 or np.all(np.diff(worst[1:]) <= 0.0))
+    monotone = bool(len(worst) < 3 or np.all(worst[2:] <= worst[1:-1] * (1.0 + MONOTONE_TOLERANCE)))
     params = result.meta.get("law") or {}
     return LawOutcome(
         name, dict(params), mae, l2, linf, peak, rms, trials_to, monotone and diverged is None, diverged, wall, result
@@ -163,7 +167,7 @@ def comparison_table(comparison: Comparison) -> str:
         "peak |u| after transient [N·m]",
         "RMS u after transient [N·m]",
         *(f"trials to {thr:g} rad" for thr in THRESHOLDS),
-        "monotone from trial 2",
+        f"monotone from trial 2 (±{MONOTONE_TOLERANCE:.0%})",
     ]
     lines = ["| " + " | ".join(_cell(h) for h in head) + " |", "|" + "---|" * len(head)]
     for o in comparison.outcomes:
