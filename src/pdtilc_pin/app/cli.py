@@ -260,16 +260,24 @@ def _digital_section(args: argparse.Namespace) -> tuple[str, str]:
     return report_section(rows)
 
 
+def _config_source(name: str) -> Path:
+    """A config file path, or the path of a shipped config called ``name``."""
+    from .config import shipped_configs
+
+    source = Path(name)
+    shipped = shipped_configs()
+    if not source.is_file() and name in shipped:
+        source = shipped[name]
+    if not source.is_file():
+        raise PdtilcError(f"config file not found: {name!r}; shipped configs are {sorted(shipped)}")
+    return source
+
+
 def _robustness(args: argparse.Namespace) -> int:
-    from .config import load_config, shipped_configs
+    from .config import load_config
     from .robustness import robustness_table, run_robustness, write_robustness
 
-    source = Path(args.config)
-    shipped = shipped_configs()
-    if not source.is_file() and args.config in shipped:
-        source = shipped[args.config]
-    if not source.is_file():
-        raise PdtilcError(f"config file not found: {args.config!r}; shipped configs are {sorted(shipped)}")
+    source = _config_source(args.config)
     config = load_config(source).with_overrides(trials=args.trials, duration=args.duration, seed=args.seed)
     start = time.perf_counter()
     rows = run_robustness(
@@ -287,12 +295,8 @@ def _load_run_config(args: argparse.Namespace) -> ExperimentConfig:
     """The config file (or shipped config) named on the command line, with its overrides."""
     from .config import load_config, shipped_configs
 
-    source = Path(args.config)
+    source = _config_source(args.config)
     shipped = shipped_configs()
-    if not source.is_file() and args.config in shipped:
-        source = shipped[args.config]
-    if not source.is_file():
-        raise PdtilcError(f"config file not found: {args.config!r}; shipped configs are {sorted(shipped)}")
     loaded = load_config(source)
     # A shipped config lives inside the package: its results go to results/<name> here, not beside it.
     default_out = f"results/{args.config}" if source == shipped.get(args.config) and loaded.out is None else None
