@@ -111,6 +111,7 @@ def test_paper_case_engines_agree():
 def test_auto_falls_back_to_numpy_without_kernel(monkeypatch):
     """With no compiled kernel, engine='auto' warns once and gives the same trial."""
     expected = _short_paper_run(engine="python")
+    monkeypatch.delenv("PDTILC_REQUIRE_KERNEL", raising=False)  # CI requires the kernel; this test is about its absence
     monkeypatch.setattr(kernel, "_load", lambda: (None, "the compiled kernel was not built at install time"))
     kernel._warn_once.cache_clear()
     with pytest.warns(p.PdtilcWarning, match="not built at install time; using the pure Python simulator"):
