@@ -10,22 +10,13 @@ strong model-based baseline: it needs the model, which ILC does not.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
-
-import numpy as np
-
-from ..exceptions import ShapeError
-from .base import GAIN, POSITIVE, FeedbackForm, LawContext, LearningLaw, Params, gain_matrix
-from .pd import pd_gains
-
-if TYPE_CHECKING:
-    from ..simulate import Trial
+from .base import FeedbackForm
+from .pd import FixedGainFeedback
 
 __all__ = ["ComputedTorque"]
 
 
-class ComputedTorque(LearningLaw):
+class ComputedTorque(FixedGainFeedback):
     """Inverse-dynamics feedback u = M̂·(q̈_d − Kd·ė − Kp·e) + ĥ, no learning.
 
     Args:
@@ -39,33 +30,8 @@ class ComputedTorque(LearningLaw):
 
     name = "computed_torque"
     summary = "inverse dynamics of the nominal model + PD on e, no learning (model-based baseline)"
-    learns = False
-    config_keys = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
-    together = (("Kp", "Kd"),)
-    exclusive = (("Kp", "omega"), ("Kp", "zeta"))
+    scaled = False  # acceleration-level gains: Kp = ω², Kd = 2·ζ·ω
 
-    def __init__(self, Kp: Any, Kd: Any) -> None:
-        self.Kp, self.Kd = gain_matrix(Kp, "Kp"), gain_matrix(Kd, "Kd")
-        if self.Kp.shape != self.Kd.shape:
-            raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
-        super().__init__(self.Kp.shape[0])
-        self._form = FeedbackForm.build(self.n, model=True, Cp=-self.Kp, Cd=-self.Kd)
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> ComputedTorque:
-        """``Kp``/``Kd``, or ``omega``/``zeta``."""
-        cls.check_params(params, path)
-        Kp, Kd = pd_gains(Params(params, path, cls.config_keys), ctx, scaled=False)
-        return cls(Kp, Kd)
-
-    def form(self) -> FeedbackForm:
+    def terms(self) -> FeedbackForm:
         """The model term with Cp = −Kp, Cd = −Kd."""
-        return self._form
-
-    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """No learning: the memory stays zero."""
-        return np.zeros_like(memory)
-
-    def params(self) -> dict[str, object]:
-        """Gains for saved metadata."""
-        return {"Kp": self.Kp.tolist(), "Kd": self.Kd.tolist()}
+        return FeedbackForm.build(self.n, model=True, Cp=-self.Kp, Cd=-self.Kd)

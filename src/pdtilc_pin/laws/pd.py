@@ -11,7 +11,7 @@ a steady part ≈ Kp⁻¹·g(q): the baseline a learning law has to beat.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from .base import GAIN, POSITIVE, FeedbackForm, LawContext, LearningLaw, Params,
 if TYPE_CHECKING:
     from ..simulate import Trial
 
-__all__ = ["PDFeedback", "pd_gains"]
+__all__ = ["FixedGainFeedback", "PDFeedback", "pd_gains"]
 
 DEFAULT_OMEGA = 10.0
 """Default closed-loop bandwidth ω of the PD feedback [rad/s]."""
@@ -51,7 +51,51 @@ def pd_gains(
     return omega**2 * scale, 2.0 * zeta * omega * scale
 
 
-class PDFeedback(LearningLaw):
+class FixedGainFeedback(LearningLaw):
+    """A feedback-only law with gains Kp, Kd (no learning): what ``pd`` and ``computed_torque`` share.
+
+    Subclasses say how the gains enter the generic form (:meth:`terms`) and whether the
+    derived gains are scaled by the arm's inertia (``scaled``).
+    """
+
+    learns = False
+    scaled: ClassVar[bool] = True
+    config_keys = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
+    together = (("Kp", "Kd"),)
+    exclusive = (("Kp", "omega"), ("Kp", "zeta"))
+
+    def __init__(self, Kp: Any, Kd: Any) -> None:
+        self.Kp, self.Kd = gain_matrix(Kp, "Kp"), gain_matrix(Kd, "Kd")
+        if self.Kp.shape != self.Kd.shape:
+            raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
+        super().__init__(self.Kp.shape[0])
+        self._form = self.terms()
+
+    def terms(self) -> FeedbackForm:
+        """The gains in the generic form."""
+        raise NotImplementedError
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> FixedGainFeedback:
+        """``Kp``/``Kd``, or ``omega``/``zeta`` (scaled by the arm's inertia when ``scaled``)."""
+        cls.check_params(params, path)
+        Kp, Kd = pd_gains(Params(params, path, cls.config_keys), ctx, scaled=cls.scaled)
+        return cls(Kp, Kd)
+
+    def form(self) -> FeedbackForm:
+        """The feedback built by :meth:`terms`."""
+        return self._form
+
+    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
+        """No learning: the memory stays zero."""
+        return np.zeros_like(memory)
+
+    def params(self) -> dict[str, object]:
+        """Gains for saved metadata."""
+        return {"Kp": self.Kp.tolist(), "Kd": self.Kd.tolist()}
+
+
+class PDFeedback(FixedGainFeedback):
     """PD feedback u = −Kp·e − Kd·ė, no learning (the memory stays zero).
 
     Args:
@@ -64,33 +108,7 @@ class PDFeedback(LearningLaw):
 
     name = "pd"
     summary = "PD feedback only, no learning (the out-of-the-box baseline)"
-    learns = False
-    config_keys = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
-    together = (("Kp", "Kd"),)
-    exclusive = (("Kp", "omega"), ("Kp", "zeta"))
 
-    def __init__(self, Kp: Any, Kd: Any) -> None:
-        self.Kp, self.Kd = gain_matrix(Kp, "Kp"), gain_matrix(Kd, "Kd")
-        if self.Kp.shape != self.Kd.shape:
-            raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
-        super().__init__(self.Kp.shape[0])
-        self._form = FeedbackForm.build(self.n, Gp=-self.Kp, Gd=-self.Kd)
-
-    @classmethod
-    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> PDFeedback:
-        """``Kp``/``Kd``, or ``omega``/``zeta`` scaled by the arm's inertia."""
-        cls.check_params(params, path)
-        Kp, Kd = pd_gains(Params(params, path, cls.config_keys), ctx)
-        return cls(Kp, Kd)
-
-    def form(self) -> FeedbackForm:
+    def terms(self) -> FeedbackForm:
         """Gp = −Kp, Gd = −Kd."""
-        return self._form
-
-    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """No learning: the memory stays zero."""
-        return np.zeros_like(memory)
-
-    def params(self) -> dict[str, object]:
-        """Gains for saved metadata."""
-        return {"Kp": self.Kp.tolist(), "Kd": self.Kd.tolist()}
+        return FeedbackForm.build(self.n, Gp=-self.Kp, Gd=-self.Kd)
