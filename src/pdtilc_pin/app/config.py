@@ -25,18 +25,21 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ..controller import ACCELERATION_ESTIMATES, DEFAULT_CUTOFF_HZ
+from ..controller import ACCELERATION_ESTIMATES
 from ..exceptions import ConfigError, MemoryLimitError
 from ..laws import LAWS, PDTypeILC, get_law
 from ..laws.base import ParamSpec
 from ..references import reference_class, reference_config_keys, reference_config_types
-from ..sampled import DEFAULT_SUBSTEPS
+from ..sampled import DigitalSettings
 from ..storage import check_run_memory
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+_DIGITAL = DigitalSettings()
+"""The digital mode's defaults, stated once in :class:`~pdtilc_pin.sampled.DigitalSettings`."""
 
 __all__ = ["ExperimentConfig", "load_config", "parse_config", "shipped_configs"]
 
@@ -196,20 +199,20 @@ class ExperimentConfig:
     html: bool = False
     source_file: str | None = field(default=None, compare=False)
     mode: str = "ideal"
-    period: float = 1e-3
-    substeps: int = DEFAULT_SUBSTEPS
-    noise_q: float = 0.0
-    noise_v: float = 0.0
-    encoder_counts: int = 0
-    sensor_delay: int = 0
-    acceleration: str = "difference"
-    cutoff: float = DEFAULT_CUTOFF_HZ
+    period: float = _DIGITAL.period
+    substeps: int = _DIGITAL.substeps
+    noise_q: float = _DIGITAL.noise_q
+    noise_v: float = _DIGITAL.noise_v
+    encoder_counts: int = _DIGITAL.encoder_counts
+    sensor_delay: int = _DIGITAL.sensor_delay
+    acceleration: str = _DIGITAL.acceleration
+    cutoff: float = _DIGITAL.cutoff
     torque_limit: tuple[float, ...] | str | None = None
-    actuator_delay: int = 0
+    actuator_delay: int = _DIGITAL.actuator_delay
     payload: float = 0.0
     mass_scale: float = 1.0
-    nonrepetitive: float = 0.0
-    check_stability: bool = True
+    nonrepetitive: float = _DIGITAL.nonrepetitive
+    check_stability: bool = _DIGITAL.check_stability
 
     def robot_source(self) -> str:
         """The robot source, with a relative URDF path resolved against the config file."""
@@ -361,7 +364,7 @@ def _parse_digital(s: dict[str, _Section]) -> dict[str, Any]:
     ctl, sim, sen, act, plant, dist = (
         s[k] for k in ("controller", "simulation", "sensors", "actuators", "plant", "disturbance")
     )
-    period = ctl.number("period", 1e-3, lo=0.0, hi=0.1, lo_open=True)
+    period = ctl.number("period", _DIGITAL.period, lo=0.0, hi=0.1, lo_open=True)
     assert period is not None
     limit: tuple[float, ...] | str | None = None
     if act.has("torque_limit"):
@@ -372,23 +375,23 @@ def _parse_digital(s: dict[str, _Section]) -> dict[str, Any]:
             limit = act.floats("torque_limit")
             if limit is not None and min(limit) <= 0:
                 raise ConfigError(f"actuators.torque_limit must be > 0 [N·m] (or 'none'), got {raw!r}")
-    cutoff = sen.number("cutoff", DEFAULT_CUTOFF_HZ, lo=0.0, lo_open=True, hi=0.5 / period, hi_open=True)
+    cutoff = sen.number("cutoff", _DIGITAL.cutoff, lo=0.0, lo_open=True, hi=0.5 / period, hi_open=True)
     return {
         "mode": ctl.string("mode", "ideal", choices=("ideal", "digital")),
         "period": period,
-        "substeps": sim.integer("substeps", DEFAULT_SUBSTEPS, lo=1),
-        "noise_q": sen.number("noise_q", 0.0, lo=0.0),
-        "noise_v": sen.number("noise_v", 0.0, lo=0.0),
-        "encoder_counts": sen.integer("encoder_counts", 0, lo=0),
-        "sensor_delay": sen.integer("delay", 0, lo=0),
-        "acceleration": sen.string("acceleration", "difference", choices=ACCELERATION_ESTIMATES),
+        "substeps": sim.integer("substeps", _DIGITAL.substeps, lo=1),
+        "noise_q": sen.number("noise_q", _DIGITAL.noise_q, lo=0.0),
+        "noise_v": sen.number("noise_v", _DIGITAL.noise_v, lo=0.0),
+        "encoder_counts": sen.integer("encoder_counts", _DIGITAL.encoder_counts, lo=0),
+        "sensor_delay": sen.integer("delay", _DIGITAL.sensor_delay, lo=0),
+        "acceleration": sen.string("acceleration", _DIGITAL.acceleration, choices=ACCELERATION_ESTIMATES),
         "cutoff": cutoff,
         "torque_limit": limit,
-        "actuator_delay": act.integer("delay", 0, lo=0),
+        "actuator_delay": act.integer("delay", _DIGITAL.actuator_delay, lo=0),
         "payload": plant.number("payload", 0.0, lo=0.0),
         "mass_scale": plant.number("mass_scale", 1.0, lo=0.0, lo_open=True),
-        "nonrepetitive": dist.number("nonrepetitive", 0.0, lo=0.0),
-        "check_stability": ctl.boolean("check_stability", True),
+        "nonrepetitive": dist.number("nonrepetitive", _DIGITAL.nonrepetitive, lo=0.0),
+        "check_stability": ctl.boolean("check_stability", _DIGITAL.check_stability),
     }
 
 
