@@ -10,6 +10,13 @@ The lock is an advisory ``fcntl.flock`` on ``FOLDER/.pdtilc.lock`` holding the h
 pid, host and command; the kernel drops it when the holder dies (even by SIGKILL), so a
 lock file left behind is detected as stale and taken over. Where ``fcntl`` is missing,
 the lock falls back to exclusive creation plus a liveness check of the recorded pid.
+
+Nothing here follows a symbolic link where it writes: the lock file and every temporary
+file are opened with ``O_NOFOLLOW`` (a temporary one also ``O_EXCL``), a lock path that is
+a link, a folder or not a regular file is refused with
+:class:`~pdtilc_pin.exceptions.OutputFolderError`, and :func:`remove_path` unlinks a link
+instead of removing what it points to. :func:`remove_entry` removes an entry of a folder by
+name and refuses any name that is not one plain entry (``""``, ``.``, ``..``, a path).
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import os
 import shutil
 import signal
 import socket
+import stat
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -28,7 +36,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
-from .exceptions import FolderLockedError, MemoryLimitError, ParameterError
+from .exceptions import FolderLockedError, MemoryLimitError, OutputFolderError, ParameterError
 
 try:  # POSIX
     import fcntl
@@ -42,9 +50,11 @@ __all__ = [
     "FolderLock",
     "atomic_write",
     "check_run_memory",
+    "entry_name_ok",
     "fault_point",
     "memory_limit",
     "recover_folder",
+    "remove_entry",
     "remove_path",
     "remove_stale_temps",
     "replace_folder",
@@ -60,6 +70,10 @@ MEMORY_LIMIT_ENV = "PDTILC_MEMORY_LIMIT_GB"
 """Environment variable overriding the default memory limit of a run [GiB]."""
 
 LOCK_NAME = ".pdtilc.lock"
+
+# Open flags that never follow a symbolic link at the last component (0 where the OS has none).
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
 
 # Arrays a finished trial keeps, per sample: q, v, qdd, u, e, edot, s, sdot (n each), t and ρ (1 each).
 _KEPT_PER_SAMPLE_N, _KEPT_PER_SAMPLE_1 = 8, 2
@@ -106,7 +120,7 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], object] | bytes 
     path = Path(path)
     tmp = temp_sibling(path)
     try:
-        with open(tmp, "wb") as fh:
+        with os.fdopen(_create_exclusive(tmp), "wb") as fh:
             if isinstance(write, str):
                 fh.write(write.encode("utf-8"))
             elif isinstance(write, bytes):
@@ -124,13 +138,49 @@ def atomic_write(path: str | Path, write: Callable[[IO[bytes]], object] | bytes 
     return path
 
 
+def _create_exclusive(tmp: Path) -> int:
+    """Create ``tmp`` anew for writing, never through a symbolic link or into a file left there."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC | getattr(os, "O_BINARY", 0)
+    try:
+        return os.open(tmp, flags, 0o666)
+    except FileExistsError:  # a leftover of a killed process of the same pid (or a planted link): replace it
+        remove_path(tmp)
+        return os.open(tmp, flags, 0o666)
+
+
 def remove_path(path: Path) -> None:
-    """Remove a file or a folder tree; nothing if it is absent."""
+    """Remove a file or a folder tree; nothing if it is absent. A symbolic link is unlinked, never followed."""
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path, ignore_errors=True)
     else:
         with contextlib.suppress(FileNotFoundError):
             path.unlink()
+
+
+def entry_name_ok(name: object) -> bool:
+    """True for a plain, visible name of one entry of a folder: not empty, ``.``, ``..``, hidden or a path.
+
+    Only such names are ever removed or replaced on a manifest's word: ``FOLDER/NAME`` is then
+    an entry of ``FOLDER`` itself, never the folder, a parent or a path outside it.
+    """
+    if not isinstance(name, str) or not name or name.startswith(".") or "\0" in name:
+        return False
+    separators = {os.sep, "/", "\\"} | ({os.altsep} if os.altsep else set())
+    return not any(sep in name for sep in separators) and not (len(name) >= 2 and name[1] == ":")
+
+
+def remove_entry(folder: Path, name: object) -> bool:
+    """Remove the entry ``name`` of ``folder`` (a link is unlinked, not followed); False if the name is refused.
+
+    A name refused by :func:`entry_name_ok` (``""``, ``"."``, ``".."``, an absolute or relative
+    path, a hidden name) is never removed: a manifest naming it cannot make this remove ``folder``,
+    a parent, or anything outside ``folder``.
+    """
+    if not entry_name_ok(name):
+        return False
+    assert isinstance(name, str)
+    remove_path(Path(folder) / name)
+    return True
 
 
 def replace_folder(new: Path, final: Path) -> Path:
@@ -170,7 +220,7 @@ def recover_folder(final: Path) -> bool:
 
 
 def remove_stale_temps(folder: Path) -> list[Path]:
-    """Remove the ``.*.tmp-PID`` / ``.*.old-PID`` / ``.*.staging-PID`` leftovers of dead processes in ``folder``."""
+    """Remove the ``.*.tmp-PID`` / ``.old-PID`` / ``.staging-PID`` / ``.trash-PID`` leftovers of dead processes."""
     removed: list[Path] = []
     if not folder.is_dir():
         return removed
@@ -179,7 +229,7 @@ def remove_stale_temps(folder: Path) -> list[Path]:
         if not name.startswith(".") or "-" not in name:
             continue
         stem, _, pid = name.rpartition("-")
-        if not pid.isdigit() or not stem.endswith((".tmp", ".old", ".staging")):
+        if not pid.isdigit() or not stem.endswith((".tmp", ".old", ".staging", ".trash")):
             continue
         if int(pid) != os.getpid() and not _pid_alive(int(pid)):
             if stem.endswith(".old") and not (folder / stem[1:].rsplit(".", 1)[0]).exists():
@@ -216,12 +266,40 @@ class FolderLock:
         self.took_over: dict[str, Any] | None = None
 
     def holder(self) -> dict[str, Any] | None:
-        """What the lock file records (pid, host, command, started), or None."""
+        """What the lock file records (pid, host, command, started), or None (a link is not followed)."""
         try:
-            info = json.loads(self.path.read_text(encoding="utf-8"))
+            fd = os.open(self.path, os.O_RDONLY | _NOFOLLOW | _CLOEXEC)
+        except OSError:
+            return None
+        try:
+            with os.fdopen(fd, "rb") as fh:
+                info = json.loads(fh.read(65536).decode("utf-8"))
         except (OSError, ValueError):
             return None
         return info if isinstance(info, dict) else None
+
+    def _open(self) -> IO[str]:
+        """Open (create) the lock file, refusing a symbolic link, a folder or anything but a regular file."""
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | _NOFOLLOW | _CLOEXEC, 0o644)
+        except IsADirectoryError:
+            raise self._not_a_file("is a folder") from None
+        except OSError as err:
+            if self.path.is_symlink():
+                raise self._not_a_file("is a symbolic link (pdtilc does not follow it)") from None
+            raise OutputFolderError(
+                f"cannot open the lock file {str(self.path)!r}: {err.strerror or err}; choose another folder (--out)"
+            ) from err
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise self._not_a_file("is not a regular file")
+        return os.fdopen(fd, "a+", encoding="utf-8")
+
+    def _not_a_file(self, what: str) -> OutputFolderError:
+        return OutputFolderError(
+            f"the lock file {str(self.path)!r} {what}; pdtilc writes its lock there: remove it, "
+            "or choose another folder (--out)"
+        )
 
     def _refuse(self) -> FolderLockedError:
         info = self.holder() or {}
@@ -238,7 +316,7 @@ class FolderLock:
             if fcntl is None:  # pragma: no cover - Windows
                 self._acquire_by_creation()
                 break
-            fh = open(self.path, "a+", encoding="utf-8")
+            fh = self._open()
             try:
                 fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -246,7 +324,7 @@ class FolderLock:
                 raise self._refuse() from None
             # The file may have been unlinked by the previous holder between our open and our flock.
             try:
-                same = os.fstat(fh.fileno()).st_ino == os.stat(self.path).st_ino
+                same = os.fstat(fh.fileno()).st_ino == os.lstat(self.path).st_ino
             except FileNotFoundError:
                 same = False
             if same:
