@@ -7,6 +7,7 @@ deterministic by the test-only hook ``PDTILC_TEST_FAULT`` (:func:`pdtilc_pin.sto
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -136,18 +137,14 @@ def test_a_rerun_leaves_nothing_of_the_previous_run_and_view_loads_only_it(tmp_p
     config, out = _config(tmp_path, FAST), tmp_path / "out"
     assert main(["run", str(config), "--out", str(out)]) == 0
     assert (out / "two_link_control_trial2.png").is_file()
-    ILCResult.load(out / "run").save(out / "run_partial")  # as a diverged run leaves it
-    (out / "case1_tracking.png").write_bytes(b"an older pdtilc paper figure")
+    # Files the manifest does not list are the user's, whatever their names: kept (issue 20, finding 2).
+    ILCResult.load(out / "run").save(out / "run_partial")
+    (out / "case1_tracking.png").write_bytes(b"a figure the user put there")
     (out / "notes.txt").write_text("the user's own file")
     assert main(["run", str(config), "--out", str(out), "--trials", "3"]) == 0
     names = {x.name for x in out.iterdir()}
-    assert "two_link_control_trial3.png" in names and "notes.txt" in names
-    assert not names & {
-        "two_link_control_trial2.png",
-        "two_link_tracking_trial2.png",
-        "run_partial",
-        "case1_tracking.png",
-    }
+    assert {"two_link_control_trial3.png", "notes.txt", "run_partial", "case1_tracking.png"} <= names
+    assert not names & {"two_link_control_trial2.png", "two_link_tracking_trial2.png"}
     assert list(load_results(out)) == ["run"] and len(load_results(out)["run"]) == 3
 
 
@@ -230,4 +227,6 @@ def test_paper_keeps_the_trials_before_a_divergence_in_the_output_folder(tmp_pat
     err = capsys.readouterr().err
     assert f"the 1 trial(s) finished before it are saved in {out / 'case1_partial'}" in err
     _assert_same(ILCResult.load(out / "case1_partial"), finished)
-    assert sorted(x.name for x in out.iterdir()) == ["case1_partial"]  # no staging folder, no lock left
+    # No staging folder, no lock left; the manifest lists the partial result as pdtilc's.
+    assert sorted(x.name for x in out.iterdir()) == [".pdtilc-manifest.json", "case1_partial"]
+    assert json.loads((out / ".pdtilc-manifest.json").read_text())["outputs"] == ["case1_partial"]

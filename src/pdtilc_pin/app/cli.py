@@ -156,7 +156,7 @@ def _paper_in_folder(args: argparse.Namespace) -> int:
 
     _check_paper_args(args)  # before the folder is created or locked
     out = Path(args.out)
-    with RunFolder(out, "pdtilc paper " + " ".join(sys.argv[2:])) as folder:
+    with RunFolder(out, "pdtilc paper " + " ".join(sys.argv[2:]), kind="paper") as folder:
         staged = copy.copy(args)
         staged.published_as = str(out)
         codes: list[int] = []
@@ -276,16 +276,18 @@ def _config_source(name: str) -> Path:
 def _robustness(args: argparse.Namespace) -> int:
     from .config import load_config
     from .robustness import robustness_table, run_robustness, write_robustness
+    from .rundir import RunFolder
 
     source = _config_source(args.config)
     config = load_config(source).with_overrides(trials=args.trials, duration=args.duration, seed=args.seed)
     start = time.perf_counter()
-    rows = run_robustness(
-        config, laws=tuple(args.laws) if args.laws else None, progress=lambda line: print(line, file=sys.stderr)
-    )
     out = Path(args.out)
-    meta = {"config": str(source), "trials": config.trials, "duration": config.duration, "seed": config.seed}
-    paths = write_robustness(rows, out, meta=meta)
+    with RunFolder(out, "pdtilc robustness " + " ".join(sys.argv[2:]), kind="robustness") as folder:
+        rows = run_robustness(
+            config, laws=tuple(args.laws) if args.laws else None, progress=lambda line: print(line, file=sys.stderr)
+        )
+        meta = {"config": str(source), "trials": config.trials, "duration": config.duration, "seed": config.seed}
+        paths = folder.publish(lambda staging: write_robustness(rows, staging, meta=meta), results=[])
     print(robustness_table(rows))
     print(f"\nwrote {', '.join(str(p) for p in paths)} in {time.perf_counter() - start:.1f} s")
     return 0
@@ -339,7 +341,13 @@ def _run(args: argparse.Namespace) -> int:
         with folder.keep_partial("run_partial"):
             exp, result = run_experiment(config, progress=progress, resume=resume)
         result.meta["config_hash"] = fingerprint[0]
-        folder.publish(lambda staging: write_outputs(exp, result, staging, html=config.html), results=["run"])
+        kept = (
+            f"the {len(result)} finished trials are saved in {folder.checkpoint_dir} (the same command with --resume "
+            "writes the outputs without running them again)"
+        )
+        folder.publish(
+            lambda staging: write_outputs(exp, result, staging, html=config.html), results=["run"], kept=kept
+        )
     print(summary(exp, result))
     print(
         f"\nwrote {out / 'REPORT.md'}, figures and the saved run ({out / 'run'}) in {time.perf_counter() - start:.1f} s"
@@ -349,13 +357,15 @@ def _run(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from .compare import compare_laws, comparison_table, parse_laws, write_comparison
+    from .rundir import RunFolder
 
     laws = parse_laws(args.laws)
     config = _load_run_config(args)
     start = time.perf_counter()
-    comparison = compare_laws(config, laws)
     out = Path(args.out) if args.out else config.output_dir() / "compare"
-    written = write_comparison(comparison, out)
+    with RunFolder(out, "pdtilc compare " + " ".join(sys.argv[2:]), kind="compare") as folder:
+        comparison = compare_laws(config, laws)
+        written = folder.publish(lambda staging: write_comparison(comparison, staging), results=[])
     print(comparison_table(comparison))
     for o in comparison.outcomes:
         if o.diverged:
@@ -367,11 +377,16 @@ def _compare(args: argparse.Namespace) -> int:
 def _view(args: argparse.Namespace) -> int:
     from .visualize import export_html, load_results, view_live
 
-    results = load_results(args.results)
     if args.html:
-        path = export_html(results, args.html, trials=args.trial, speed=args.speed)
+        from .rundir import write_file_into
+
+        def render(tmp: Path) -> None:  # called once the folder is checked and locked
+            export_html(load_results(args.results), tmp, trials=args.trial, speed=args.speed)
+
+        path = write_file_into(args.html, render, "pdtilc view " + " ".join(sys.argv[2:]))
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): open it in a browser, use Animations → play/time")
         return 0
+    results = load_results(args.results)
     frames = view_live(
         results,
         trials=args.trial,

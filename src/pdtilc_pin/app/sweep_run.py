@@ -126,6 +126,7 @@ class SweepOutcome:
         written: runs written by this call; duplicates: results that arrived for a run already
         written (a retried task), not written again; statuses: count of each status written;
         failed: (run key, error) of tasks that raised (nothing written: a re-run retries them);
+        damaged: run key → why its file in the folder was not a whole run (run again by this call);
         interrupted: stopped by Ctrl-C; wall_s: seconds.
 
     """
@@ -136,6 +137,7 @@ class SweepOutcome:
     duplicates: int = 0
     statuses: dict[str, int] = field(default_factory=dict)
     failed: list[tuple[str, str]] = field(default_factory=list)
+    damaged: dict[str, str] = field(default_factory=dict)
     interrupted: bool = False
     wall_s: float = 0.0
 
@@ -298,6 +300,7 @@ def run_sweep(
         done = store.done()
         pending = [r for r in spec.runs if r.key not in done]
         outcome = SweepOutcome(total=len(spec.runs), resumed=len(spec.runs) - len(pending))
+        outcome.damaged = {k: v for k, v in store.damaged.items() if k in {r.key for r in pending}}
         if not pending:
             outcome.wall_s = time.perf_counter() - start
             return outcome
@@ -339,6 +342,9 @@ def describe(outcome: SweepOutcome, out: Path) -> str:
         f"{len(outcome.failed)} failed, {outcome.duplicates} duplicate results ignored; {outcome.wall_s:.1f} s"
     ]
     lines += [f"  failed {key}: {msg}" for key, msg in outcome.failed[:5]]
+    if outcome.damaged:
+        lines.append(f"{len(outcome.damaged)} damaged run file(s) found and run again:")
+        lines += [f"  {msg}" for msg in list(outcome.damaged.values())[:5]]
     if outcome.interrupted:
         lines.append("interrupted: the runs in flight are lost; run the same command again to resume")
     elif not outcome.complete:

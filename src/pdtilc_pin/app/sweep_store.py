@@ -5,12 +5,15 @@ Layout of a sweep folder ``DIR``:
 - ``sweep.json``: the manifest (base config, expanded axes, seeds, fingerprint);
 - ``points/<run key>.parquet``: the rows of one finished run, one row per trial;
 - ``traces/<run key>.npz`` (only with ``[output] traces = true``): decimated t, q, e, u per trial;
-- ``.lock``: held (``flock``) by the driver while it writes.
+- ``.pdtilc.lock``, ``.pdtilc-manifest.json``: the lock held by the driver (and by ``--summary``)
+  and the list of the summary's outputs (:class:`~pdtilc_pin.app.rundir.RunFolder`).
 
 A file appears under its final name only once complete (written to a dot-prefixed
 temporary name, then ``os.replace``), so a killed driver leaves either the whole run or
-nothing, and a run whose file exists is done: resuming skips it, and a result that
-arrives twice (a retried task) is written once. Columns of a row:
+nothing. A run is done when its file is a whole run file (:func:`check_run_file`: the
+Parquet footer reads, the columns are the sweep's, every row is of that run and there is
+at least one): resuming skips it, a damaged one is run again (and named), and a result
+that arrives twice (a retried task) is written once. Columns of a row:
 
 - ``point``, ``run``: the point and run hashes; ``seed``: ``run.seed``;
 - one column per axis, named by its key path (numbers, strings or booleans as given;
@@ -30,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
 import typing
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import fields
@@ -38,14 +42,14 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
+from .. import storage
 from ..exceptions import SweepError
 from ..metrics import TrialMetrics
 from .sweep import SweepSpec
 
-__all__ = ["SweepStore", "metric_columns", "read_table", "row_schema"]
+__all__ = ["SweepStore", "check_run_file", "metric_columns", "read_table", "row_schema"]
 
 MANIFEST = "sweep.json"
 RUN_COLUMNS: tuple[tuple[str, pa.DataType], ...] = (
@@ -125,14 +129,47 @@ def metric_cells(metrics: Mapping[str, Any] | None) -> dict[str, Any]:
     return cells
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+def read_run_file(path: Path, schema: pa.Schema | None = None, key: str | None = None) -> pa.Table:
+    """The rows of one run file, after checking that it is whole.
+
+    Checked: the Parquet footer and every page read; the columns are ``schema``'s (names and
+    types); the row count matches the footer's and is at least 1; every row is of run ``key``.
+
+    Raises:
+        SweepError: naming the file and what is wrong with it.
+
+    """
     try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        handle = pq.ParquetFile(path)
+        expected_rows = handle.metadata.num_rows
+        table = handle.read()
+    except (OSError, ValueError, pa.ArrowException) as err:
+        raise SweepError(f"{path} is not a readable Parquet file ({type(err).__name__}: {err})") from err
+    if schema is not None and (table.schema.names != schema.names or not _same_types(table.schema, schema)):
+        raise SweepError(f"{path} does not have the columns of this sweep (columns {table.schema.names[:6]}...)")
+    if table.num_rows < 1 or table.num_rows != expected_rows:
+        raise SweepError(f"{path} holds {table.num_rows} rows (its footer says {expected_rows}); a run has at least 1")
+    if key is not None and set(table.column("run").to_pylist()) != {key}:
+        raise SweepError(f"{path} holds rows of another run than {key}")
+    return table
+
+
+def check_run_file(path: Path, schema: pa.Schema | None = None, key: str | None = None) -> str | None:
+    """None if :func:`read_run_file` accepts the file, else why not."""
+    try:
+        read_run_file(path, schema, key)
+    except SweepError as err:
+        return str(err)
+    return None
+
+
+def _same_types(a: pa.Schema, b: pa.Schema) -> bool:
+    """Column types equal, list item names aside (Parquet calls them ``element``, Arrow ``item``)."""
+
+    def plain(t: pa.DataType) -> pa.DataType:
+        return pa.list_(plain(t.value_type)) if pa.types.is_list(t) else t
+
+    return all(plain(x.type) == plain(y.type) for x, y in zip(a, b))
 
 
 class SweepStore:
@@ -145,6 +182,8 @@ class SweepStore:
         self.traces = self.folder / "traces"
         self.schema = row_schema(spec.axes)
         self._kinds = {k: self.schema.field(k).type for k in spec.axes}
+        self.damaged: dict[str, str] = {}
+        """Run key → why its file is not a whole run (found by :meth:`done`; run again and rewritten)."""
 
     def open(self) -> None:
         """Create the folder or check that it holds this sweep; remove stale temporary files."""
@@ -164,33 +203,39 @@ class SweepStore:
                     "Write it to another --out folder (resuming needs the same spec)."
                 )
         # Written anew each time: what the fingerprint leaves out (the success rule) follows the spec.
-        _atomic_write(manifest, lambda p: p.write_text(json.dumps(mine, indent=1, default=str), encoding="utf-8"))
+        storage.atomic_write(manifest, json.dumps(mine, indent=1, default=str))
         for folder in (self.points, self.traces):
-            for stale in folder.glob(".*.tmp-*") if folder.is_dir() else ():
-                stale.unlink()
+            if folder.is_dir():
+                storage.remove_stale_temps(folder)
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[None]:
-        """Hold the folder's lock (one driver per folder); released when the process ends, even killed."""
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX: no lock
+        """Hold the folder's lock (one command per folder, see RunFolder); released when the process ends, even killed.
+
+        Raises:
+            OutputFolderError: the folder is not writable, holds foreign files, or is in use
+                (:class:`~pdtilc_pin.exceptions.FolderLockedError`, naming the holder).
+
+        """
+        from .rundir import RunFolder
+
+        with RunFolder(self.folder, "pdtilc sweep " + " ".join(sys.argv[2:]), kind="sweep"):
             yield
-            return
-        self.folder.mkdir(parents=True, exist_ok=True)
-        with open(self.folder / ".lock", "w") as handle:
-            try:
-                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError as err:
-                raise SweepError(f"another pdtilc sweep is writing into {self.folder}; wait for it or stop it") from err
-            try:
-                yield
-            finally:
-                fcntl.flock(handle, fcntl.LOCK_UN)
 
     def done(self) -> set[str]:
-        """Keys of the runs whose file exists."""
-        return {p.name[: -len(".parquet")] for p in self.points.glob("*.parquet") if not p.name.startswith(".")}
+        """Keys of the runs whose file is a whole run file; the others go into :attr:`damaged`."""
+        keys = set()
+        self.damaged = {}
+        for p in sorted(self.points.glob("*.parquet")):
+            if p.name.startswith("."):
+                continue
+            key = p.name[: -len(".parquet")]
+            problem = check_run_file(p, self.schema, key)
+            if problem is None:
+                keys.add(key)
+            else:
+                self.damaged[key] = problem
+        return keys
 
     def path(self, key: str) -> Path:
         """Parquet file of a run."""
@@ -199,21 +244,16 @@ class SweepStore:
     def write(self, key: str, params: Mapping[str, Any], rows: list[dict[str, Any]], traces: Any = None) -> bool:
         """Write a finished run (False, and nothing written, if it is already there)."""
         path = self.path(key)
-        if path.exists():
+        if path.exists() and key not in self.damaged:
             return False
         if traces:
             self.traces.mkdir(exist_ok=True)
-            target = self.traces / f"{key}.npz"
-
-            def save(p: Path) -> None:
-                with open(p, "wb") as handle:
-                    np.savez_compressed(handle, **traces)
-
-            _atomic_write(target, save)
+            storage.atomic_write(self.traces / f"{key}.npz", lambda fh: np.savez_compressed(fh, **traces))
         stored = {k: param_value(v, self._kinds[k]) for k, v in params.items()}
         table = pa.Table.from_pylist([{**row, **stored} for row in rows], schema=self.schema)
         # No column statistics and no embedded Arrow schema: a 10-trial run is 8 kB instead of 14 kB.
-        _atomic_write(path, lambda p: pq.write_table(table, p, write_statistics=False, store_schema=False))
+        storage.atomic_write(path, lambda fh: pq.write_table(table, fh, write_statistics=False, store_schema=False))
+        self.damaged.pop(key, None)
         return True
 
 
@@ -225,4 +265,20 @@ def read_table(folder: str | os.PathLike[str]) -> pa.Table:
     files = sorted(p for p in points.glob("*.parquet") if not p.name.startswith("."))
     if not files:
         raise SweepError(f"{folder} holds no finished run yet")
-    return ds.dataset([str(p) for p in files], format="parquet").to_table()
+    try:
+        axes = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))["axes"]
+        schema = row_schema(axes)
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise SweepError(f"{Path(folder) / MANIFEST} is not a readable sweep manifest ({err})") from err
+    tables, damaged = [], []
+    for p in files:
+        try:
+            tables.append(read_run_file(p, schema, p.name[: -len(".parquet")]))
+        except SweepError as err:
+            damaged.append(str(err))
+    if damaged:
+        raise SweepError(
+            f"{len(damaged)} run file(s) of {folder} are damaged: {'; '.join(damaged[:3])}; run the sweep again "
+            "(`pdtilc sweep SPEC --out DIR`): it runs them again and replaces them"
+        )
+    return pa.concat_tables(tables)

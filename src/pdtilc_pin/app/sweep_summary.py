@@ -302,40 +302,53 @@ def write_figures(points: Sequence[Mapping[str, Any]], records: Sequence[Mapping
 
 
 def write_summary(folder: str | os.PathLike[str]) -> tuple[str, list[Path]]:
-    """Write SUMMARY.md, summary.json and the figures into the sweep folder; return the table and files."""
+    """Write SUMMARY.md, summary.json and the figures into the sweep folder; return the table and files.
+
+    The folder is checked and locked before anything is read, and the summary is published whole
+    (:meth:`~pdtilc_pin.app.rundir.RunFolder.publish`): a failed write leaves the previous summary.
+    """
+    from .rundir import RunFolder
+
     folder = Path(folder)
     if not (folder / MANIFEST).is_file():
         raise SweepError(f"{str(folder)!r} is not a sweep folder (no {MANIFEST}); give the --out folder of a sweep")
-    manifest, records = run_outcomes(folder)
-    rule = SuccessRule(**manifest["success"])
-    axes = list(manifest["axes"])
-    points = aggregate_points(records, axes)
-    table = summary_markdown(points, axes, rule)
-    figures = write_figures(points, records, axes, folder)
-    missing = manifest["runs"] - len(records)
-    text = "\n".join(
-        [
-            "# Sweep summary",
-            "",
-            f"{len(records)} of {manifest['runs']} runs stored ({manifest['points']} points × {manifest['seeds']} "
-            f"seeds){f'; {missing} not run yet' if missing else ''}. {success_sentence(rule)} "
-            f"Final error: max over joints of the mean |e| after Ts at the last trial, over the runs that did not "
-            f"diverge. Peak torque: max |u| over the run's trials and joints, median over its seeds; after the "
-            f"transient: over t ≥ {manifest.get('transient_s')} s.",
-            "",
-            table,
-            "",
-            *[f"![{p.stem}]({p.name})" for p in figures],
-            "",
-        ]
-    )
-    (folder / "SUMMARY.md").write_text(text, encoding="utf-8")
-    doc = {
-        "success": manifest["success"],
-        "transient_s": manifest.get("transient_s"),
-        "axes": axes,
-        "points": points,
-        "runs": records,
-    }
-    (folder / "summary.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
-    return table, [folder / "SUMMARY.md", folder / "summary.json", *figures]
+    with RunFolder(folder, "pdtilc sweep --summary", kind="sweep") as held:
+        manifest, records = run_outcomes(folder)
+        rule = SuccessRule(**manifest["success"])
+        axes = list(manifest["axes"])
+        points = aggregate_points(records, axes)
+        table = summary_markdown(points, axes, rule)
+
+        def write(staging: Path) -> None:
+            figures = write_figures(points, records, axes, staging)
+            missing = manifest["runs"] - len(records)
+            text = "\n".join(
+                [
+                    "# Sweep summary",
+                    "",
+                    f"{len(records)} of {manifest['runs']} runs stored ({manifest['points']} points × "
+                    f"{manifest['seeds']} seeds){f'; {missing} not run yet' if missing else ''}. "
+                    f"{success_sentence(rule)} Final error: max over joints of the mean |e| after Ts at the last "
+                    "trial, over the runs that did not diverge. Peak torque: max |u| over the run's trials and "
+                    f"joints, median over its seeds; after the transient: over t ≥ {manifest.get('transient_s')} s.",
+                    "",
+                    table,
+                    "",
+                    *[f"![{p.stem}]({p.name})" for p in figures],
+                    "",
+                ]
+            )
+            (staging / "SUMMARY.md").write_text(text, encoding="utf-8")
+            doc = {
+                "success": manifest["success"],
+                "transient_s": manifest.get("transient_s"),
+                "axes": axes,
+                "points": points,
+                "runs": records,
+            }
+            (staging / "summary.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
+
+        kept = f"the runs in {folder / 'points'} are intact"
+        written = held.publish(write, results=[], kept=kept)
+    first = [folder / "SUMMARY.md", folder / "summary.json"]
+    return table, [*first, *(p for p in written if p not in first)]

@@ -38,6 +38,7 @@ import numpy as np
 import pinocchio as pin
 import umsgpack
 
+from .. import storage
 from ..exceptions import ParameterError, ResultFormatError, RobotLoadError
 from ..results import ILCResult
 from ..robot import Robot, available_robots, load_robot
@@ -724,15 +725,21 @@ def load_results(folder: str | Path) -> dict[str, ILCResult]:
         return {folder.name: ILCResult.load(folder)}
     from .rundir import manifest_results
 
-    subs = sorted(m.parent for m in folder.rglob("metrics.json")) if folder.is_dir() else []
-    current = manifest_results(folder)  # a pdtilc output folder: only the results of its last completed run
-    if current is not None:
-        subs = [s for s in subs if s.relative_to(folder).parts[0] in current] or subs
-    if not subs:
-        raise ResultFormatError(f"no saved result in {str(folder)!r}: expected metrics.json there or in a folder below")
-    complete = [s for s in subs if not s.name.endswith("_partial") and "checkpoint" not in s.relative_to(folder).parts]
-    subs = complete or subs
-    found = {_pretty(sub.relative_to(folder).as_posix()): ILCResult.load(sub) for sub in subs}
+    # A pdtilc output folder: the results of its current set, wherever a publication left them.
+    current = manifest_results(folder) or {}
+    located = {name: path for name, path in current.items() if (path / "metrics.json").is_file()}
+    if not located:  # anything else: every saved result below, never a hidden (staging, trash, .old) copy
+        subs = sorted(m.parent for m in folder.rglob("metrics.json")) if folder.is_dir() else []
+        subs = [s for s in subs if not any(part.startswith(".") for part in s.relative_to(folder).parts)]
+        if not subs:
+            raise ResultFormatError(
+                f"no saved result in {str(folder)!r}: expected metrics.json there or in a folder below"
+            )
+        complete = [
+            s for s in subs if not s.name.endswith("_partial") and "checkpoint" not in s.relative_to(folder).parts
+        ]
+        located = {sub.relative_to(folder).as_posix(): sub for sub in complete or subs}
+    found = {_pretty(name): ILCResult.load(path) for name, path in located.items()}
     robots: dict[str, list[str]] = {}
     for name, result in found.items():
         robots.setdefault(str(result.meta.get("robot")), []).append(name)
@@ -781,9 +788,7 @@ def export_html(
     first_trial = segments[0].result.trials[segments[0].trial - 1]
     scene.show(first_trial.q[0], first_trial.q[0] - first_trial.e[0])
     viewer.set_animation(build_animation(scene, segments, fps), play=True, repetitions=1)
-    path = Path(path)
-    path.write_text(recorder.static_html(f"pdtilc: {robot.name}"), encoding="utf-8")
-    return path
+    return storage.atomic_write(path, recorder.static_html(f"pdtilc: {robot.name}"))
 
 
 def view_live(
