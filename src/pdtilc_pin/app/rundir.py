@@ -266,9 +266,9 @@ class RunFolder:
         self.lock.acquire()
         try:
             self._recover()
-            self._claim()
             if self.kind == "run":
                 self._check_checkpoint()
+            self._claim()
         except BaseException:
             self.lock.release()
             raise
