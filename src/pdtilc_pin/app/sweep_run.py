@@ -289,8 +289,10 @@ def run_sweep(
         progress: draw the progress bar on ``stream`` (stderr by default).
 
     Raises:
-        SweepError: the folder holds another sweep or is in use; the scheduler cannot be reached
-            or its workers cannot import pdtilc_pin.
+        SweepError: the folder holds another sweep; the scheduler cannot be reached or its
+            workers cannot import pdtilc_pin.
+        OutputFolderError: the folder is not writable, holds foreign files or is in use
+            (:class:`~pdtilc_pin.exceptions.FolderLockedError`), checked before any run.
 
     """
     start = time.perf_counter()
