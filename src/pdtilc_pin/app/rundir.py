@@ -349,7 +349,10 @@ class RunFolder:
         cp = self.checkpoint_dir
         if cp.is_symlink() or not cp.is_dir():
             return False
-        return all(_CHECKPOINT_FILE_RE.fullmatch(entry.name) and entry.is_file() for entry in cp.iterdir())
+        return all(
+            _CHECKPOINT_FILE_RE.fullmatch(entry.name) and entry.is_file() and not entry.is_symlink()
+            for entry in cp.iterdir()
+        )
 
     def _check_checkpoint(self) -> None:
         cp = self.checkpoint_dir
@@ -520,6 +523,15 @@ class RunFolder:
 
     def _complete(self, doc: dict[str, Any]) -> None:
         """Move a committed set into place, drop the old outputs it does not have, clear the note (idempotent)."""
+        try:
+            self._move_into_place(doc)
+        except OSError as err:
+            raise OutputFolderError(
+                f"the new outputs of {str(self.out)!r} are committed but could not all be moved into place ({err}); "
+                "`pdtilc view` reads them where they are, and the next pdtilc command into the folder finishes the move"
+            ) from err
+
+    def _move_into_place(self, doc: dict[str, Any]) -> None:
         staging = _staging_of(self.out, doc)
         trash = storage.temp_sibling(self.out / "outputs", "trash")
         for name in doc["outputs"]:
@@ -541,7 +553,7 @@ class RunFolder:
         if staging is not None:
             storage.remove_path(staging)
         storage.remove_path(trash)
-        if self.kind == "run" and self._checkpoint_is_ours():
+        if doc["kind"] == "run" and self._checkpoint_is_ours():
             storage.remove_path(self.checkpoint_dir)
         self._fault()
 
