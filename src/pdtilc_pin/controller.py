@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from ._validation import as_measured_vector, as_real
 from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
 from .laws import LearningLaw, Signals
 from .references import sample_reference
@@ -141,18 +142,24 @@ class Controller:
         self._a = np.zeros(self.n)
 
     def step(self, t: float, q_measured: object, v_measured: object) -> np.ndarray:
-        """The torque [N·m] to hold over [t, t + Tc) from the measured q [rad], q̇ [rad/s] at t = i·Tc."""
+        """The torque [N·m] to hold over [t, t + Tc) from the measured q [rad], q̇ [rad/s] at t = i·Tc.
+
+        Raises:
+            ShapeError: ``q_measured`` or ``v_measured`` is not n real numbers (a string, None, booleans,
+                the wrong count); the message names the argument and the expected shape and dtype.
+            ParameterError: no trial started, the trial is over, or ``t`` is not a number equal to i·Tc.
+            DivergenceError: the torque turned non-finite.
+
+        """
         if self._log is None:
             raise ParameterError("call start_trial() before step()")
         i = self._i
         if i >= self.samples:
             raise ParameterError(f"the trial has {self.samples} samples (t = 0..{self.grid.duration:g} s); it is over")
-        if not abs(float(t) - i * self.period) <= 1e-6 * self.period:
+        if not abs(as_real(t, "t [s]") - i * self.period) <= 1e-6 * self.period:
             raise ParameterError(f"step {i} is at t = {i * self.period:.9g} s (i·Tc), got t = {t!r}")
-        q = np.array(q_measured, dtype=float).reshape(-1)
-        v = np.array(v_measured, dtype=float).reshape(-1)
-        if q.shape != (self.n,) or v.shape != (self.n,):
-            raise ShapeError(f"q and q̇ must have {self.n} entries each, got shapes {q.shape} and {v.shape}")
+        q = as_measured_vector(q_measured, self.n, "q_measured [rad]")
+        v = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
         sf = self.surface
         e, ed = q - self._qd[i], v - self._vd[i]
         if i == 0:

@@ -258,6 +258,7 @@ class ILCResult:
         n = len(meta["joint_names"])
         samples = int(round(meta["duration"] / meta["dt"])) + 1
         entries = doc["trials"]
+        _check_size(len(entries), samples, n, metrics_path)
         result = cls(meta=meta)
         layout = doc.get("layout", LAYOUT_SINGLE)
         if layout == LAYOUT_SINGLE:
@@ -320,6 +321,11 @@ def _read_metrics(path: Path) -> dict[str, Any]:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, ValueError) as err:
         raise ResultFormatError(f"{path} is not valid JSON: {err}") from err
+    except RecursionError:
+        raise ResultFormatError(
+            f"{path} nests arrays or objects deeper than the JSON reader follows; metrics.json is flat "
+            "(format, meta, trials)"
+        ) from None
     if not isinstance(doc, dict):
         raise ResultFormatError(f"{path} must hold a JSON object with format, meta and trials; got a {_kind(doc)}")
     if doc.get("format") != FORMAT_VERSION:
@@ -391,12 +397,12 @@ def _ranges(ks: set[int]) -> str:
 
 
 def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path) -> Trial:
-    shapes: dict[str, tuple[int, ...]] = {name: (samples, n) for name in Trial.ARRAYS}
-    shapes.update(t=(samples,), rho=(samples,), x0=(2 * n,), s0=(n,))
+    shapes = _trial_shapes(samples, n)
     arrays = {}
     for name in Trial.ARRAYS:
         key = f"trial{k}_{name}"
         try:
+            _check_header(npz, key, shapes[name], path, f"{samples} samples of {n} joints, from meta")
             arr = npz[key]
         except KeyError:
             raise ResultFormatError(f"{path} lacks the array {key!r} of trial {k}") from None
@@ -416,6 +422,65 @@ def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path) -> Trial:
     if not np.all(np.diff(arrays["t"]) > 0) or arrays["t"][0] != 0.0:
         raise ResultFormatError(f"{path}: array 'trial{k}_t' must start at 0 and increase")
     return Trial(**arrays)
+
+
+def _check_header(npz: Any, key: str, shape: tuple[int, ...], path: Path, why: str) -> None:
+    """Read only the .npy header of ``key`` and refuse a dtype or shape other than float64 ``shape``.
+
+    Run before the array is read: a small compressed member can declare (and decompress to)
+    gigabytes, and numpy allocates what the header declares before anything else is checked.
+    A member that is not .npy at all is refused too (numpy would return its whole decompressed bytes).
+    """
+    names = npz.zip.namelist()
+    member = key if key in names else f"{key}.npy"
+    if member not in names:
+        raise KeyError(key)
+    info = npz.zip.getinfo(member)
+    with npz.zip.open(member) as fh:
+        try:
+            version = np.lib.format.read_magic(fh)
+        except ValueError as err:
+            raise ResultFormatError(f"{path}: member {member!r} is not a .npy array: {err}") from err
+        if version == (1, 0):
+            found, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version in ((2, 0), (3, 0)):
+            found, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:  # pragma: no cover - read_magic accepts only the versions above today
+            raise ResultFormatError(f"{path}: member {member!r} has .npy format version {version}, unknown")
+        header = fh.tell()
+    if dtype != np.float64:
+        raise ResultFormatError(f"{path}: array {key!r} has dtype {dtype}; float64 is expected")
+    if tuple(found) != shape:
+        raise ResultFormatError(f"{path}: array {key!r} has shape {tuple(found)}; {shape} is expected ({why})")
+    body = 8 * math.prod(shape)
+    if info.file_size != header + body:
+        raise ResultFormatError(
+            f"{path}: member {member!r} holds {info.file_size} bytes; its header says {header + body} "
+            f"({header} of header, {body} of float64 data): it is truncated or padded"
+        )
+
+
+def _trial_shapes(samples: int, n: int) -> dict[str, tuple[int, ...]]:
+    """The shape of every array of one saved trial."""
+    shapes: dict[str, tuple[int, ...]] = {name: (samples, n) for name in Trial.ARRAYS}
+    shapes.update(t=(samples,), rho=(samples,), x0=(2 * n,), s0=(n,))
+    return shapes
+
+
+def _check_size(trials: int, samples: int, n: int, path: Path) -> None:
+    """Refuse metadata that describes more float64 data than the memory limit allows, before reading any array.
+
+    The arrays take 8 bytes × trials × Σ over :attr:`Trial.ARRAYS` of their sizes; the limit is
+    :func:`pdtilc_pin.storage.memory_limit` (``$PDTILC_MEMORY_LIMIT_GB``, else 80 % of the memory).
+    """
+    need = 8 * trials * sum(math.prod(shape) for shape in _trial_shapes(samples, n).values())
+    cap = storage.memory_limit()
+    if need > cap:
+        raise ResultFormatError(
+            f"{path} describes {trials} trials × {samples} samples × {n} joints, {need / 2**30:.3g} GiB "
+            f"of float64 arrays, above the memory limit of {cap / 2**30:.3g} GiB "
+            f"(${storage.MEMORY_LIMIT_ENV}); it is not a result this machine can load"
+        )
 
 
 def _read_metrics_entry(entry: object, k: int, n: int, path: Path) -> TrialMetrics:

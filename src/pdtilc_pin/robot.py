@@ -31,6 +31,7 @@ from .exceptions import (
     URDFParseError,
 )
 from .resources import EXAMPLE_ROBOTS, SHIPPED_ROBOTS, example_robot_data_dir, shipped_urdf
+from .urdf_check import check_numeric_attributes
 
 __all__ = ["Robot", "available_robots", "load_robot"]
 
@@ -236,7 +237,9 @@ def load_robot(
 
     Raises:
         RobotFileNotFoundError: the path does not exist.
-        URDFParseError: malformed XML (with the parser's line) or a URDF Pinocchio refuses.
+        URDFParseError: malformed XML (with the parser's line), a file that is not UTF-8, a numeric
+            attribute of an inertial, joint, axis, limit or dynamics element that is not a number
+            (see :mod:`pdtilc_pin.urdf_check`), or a URDF Pinocchio refuses.
         UnknownRobotError: a name that is not a known robot (the message lists them).
         UnsupportedJointError: a floating base or a multi-DoF joint.
         UnknownJointError: a locked joint the model does not have (the message lists them).
@@ -345,6 +348,11 @@ def _read(path: Path) -> str:
         return path.read_text(encoding="utf-8")
     except OSError as err:
         raise RobotFileNotFoundError(f"cannot read URDF file {str(path)!r}: {err}") from err
+    except UnicodeDecodeError as err:
+        raise URDFParseError(
+            f"URDF file {str(path)!r} is not UTF-8 text: byte {err.object[err.start]:#04x} at offset {err.start} "
+            "(save it as UTF-8)"
+        ) from err
 
 
 def _rewrite_continuous(xml: str, *, origin: str) -> tuple[str, list[str]]:
@@ -359,6 +367,7 @@ def _rewrite_continuous(xml: str, *, origin: str) -> tuple[str, list[str]]:
         raise URDFParseError(f"malformed URDF XML in {origin}, line {err.lineno}: {err.msg}") from err
     if root.tag != "robot":
         raise URDFParseError(f"{origin} is XML but not a URDF: its root element is <{root.tag}>, not <robot>")
+    check_numeric_attributes(root, origin)
     continuous = []
     for joint in root.iter("joint"):
         if joint.get("type") != "continuous":

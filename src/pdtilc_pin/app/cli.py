@@ -398,9 +398,10 @@ def _sweep(args: argparse.Namespace) -> int:
             raise PdtilcError(f"{str(target)!r} is a folder: give --summary to summarise it, or a sweep .toml to run")
         out = target
     else:
-        from .sweep import load_sweep
+        from .sweep import load_sweep, scheduler_address
         from .sweep_run import describe, run_sweep
 
+        scheduler_address(args.scheduler)
         spec = load_sweep(target)
         out = Path(args.out or spec.out or Path("results") / "sweeps" / target.stem)
         print(f"sweep {target}: {spec.points} points × {spec.seeds} seeds = {len(spec.runs)} runs → {out}")

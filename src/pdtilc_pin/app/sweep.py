@@ -34,7 +34,9 @@ A sweep is a set of learning runs. Each run is a resolved config document (what 
     retries = 2                           # re-runs of a task whose worker raised
 
 Every point is validated by :func:`~pdtilc_pin.app.config.parse_config` when the sweep is
-read, so a bad key path or value fails before anything runs. The module knows no config
+read, so a bad key path or value fails before anything runs. A sweep expands to at most
+:data:`MAX_RUNS` (100 000) runs, points × seeds, counted from the axis lengths before anything
+is expanded; a larger one is refused with the count. The module knows no config
 key but ``run.seed``: every section a config accepts can be swept.
 
 Hashes: a run's key is the SHA-256 (first 20 hex digits) of its resolved document in
@@ -50,6 +52,7 @@ import itertools
 import json
 import math
 import os
+import re
 import sys
 import zlib
 from collections.abc import Mapping
@@ -59,7 +62,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import ConfigError
+from ..exceptions import ConfigError, SweepError
 from .config import SECTIONS, parse_config, shipped_configs
 
 if sys.version_info >= (3, 11):
@@ -68,13 +71,16 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
+    "MAX_RUNS",
     "Run",
     "SuccessRule",
     "SweepSpec",
     "expand_axis",
     "load_sweep",
     "parse_sweep",
+    "read_manifest",
     "run_hash",
+    "scheduler_address",
     "set_key_path",
 ]
 
@@ -87,6 +93,16 @@ AXIS_FORMS = ("values", "uniform", "log_uniform", "linspace")
 OUTPUT_KEYS = ("dir", "traces", "decimate")
 DASK_KEYS = ("scheduler", "workers", "retries")
 SUCCESS_KEYS = ("threshold", "from_trial", "tolerance")
+MAX_RUNS = 100_000
+"""The most runs (points × seeds) a sweep file may expand to; larger sweeps are refused before expansion.
+
+A run's resolved document takes about 3.5 KiB and every point is validated (≈ 40 ms on the
+shipped sweep), so 100 000 runs hold ≈ 350 MiB and validate in at most about an hour; split a
+larger study into several sweep files.
+"""
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+"""Dask address schemes a ``scheduler`` address may have (none: tcp)."""
+_ADDRESS = re.compile(r"(?:(?P<scheme>[A-Za-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(?P<port>\d+)")
 
 
 @dataclass(frozen=True)
@@ -214,7 +230,19 @@ def _count(table: Mapping[str, Any], key: str, where: str) -> int:
     n = table.get(key)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ConfigError(f"{where}.{key} must be an integer >= 1, got {n!r}")
+    if n > MAX_RUNS:
+        raise ConfigError(f"{where}.{key} = {n} is above the {MAX_RUNS} runs a sweep may have (MAX_RUNS)")
     return n
+
+
+def _run_count(axes: Mapping[str, list[Any]], combine: str, seeds: int) -> int:
+    """Points × seeds, computed from the axis lengths without expanding the product."""
+    lengths = [len(v) for v in axes.values()]
+    if combine == "zip":
+        points = max(lengths, default=1)
+    else:
+        points = math.prod(lengths)
+    return points * seeds
 
 
 def _interval(value: object, where: str) -> tuple[float, float]:
@@ -233,7 +261,8 @@ def expand_axis(key: str, spec: object, *, sample_seed: int = 0) -> list[Any]:
     ends included); ``{uniform = [lo, hi], samples = n}``; ``{log_uniform = [lo, hi], samples = n}``
     (lo > 0; log10 uniform). Random forms draw from ``numpy.random.default_rng([seed, crc32(key)])``
     with ``seed`` from the table, else ``sample_seed``: the same file gives the same values, and
-    two axes never share their draws.
+    two axes never share their draws. ``num`` and ``samples`` are at most :data:`MAX_RUNS`, checked
+    before any value is drawn.
     """
     where = f"axes.{key!r}"
     if isinstance(spec, list):
@@ -290,6 +319,59 @@ def _read_toml(path: Path) -> dict[str, Any]:
         return tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{path} is not valid TOML: {err}") from err
+    except UnicodeDecodeError as err:
+        raise ConfigError(
+            f"{path} is not UTF-8 text (byte {err.object[err.start]:#04x} at offset {err.start}); save it as UTF-8"
+        ) from err
+    except OSError as err:
+        raise ConfigError(f"cannot read {str(path)!r}: {err}") from err
+
+
+def scheduler_address(address: str | None, where: str = "--scheduler") -> str | None:
+    """``address`` when it is a Dask scheduler address ``[SCHEME://]HOST:PORT``, else :class:`ConfigError`.
+
+    SCHEME is one of :data:`SCHEDULER_SCHEMES` (default tcp), HOST a name, an IPv4 address or
+    a bracketed IPv6 one, PORT in 1..65535. None (a local cluster) passes.
+    """
+    if address is None:
+        return None
+    match = _ADDRESS.fullmatch(address) if isinstance(address, str) else None
+    scheme = match["scheme"] if match else None
+    if match is None or (scheme is not None and scheme not in SCHEDULER_SCHEMES) or not 0 < int(match["port"]) < 65536:
+        raise ConfigError(
+            f"{where} {address!r} is not a Dask scheduler address: expected [SCHEME://]HOST:PORT such as "
+            f"'tcp://10.0.0.5:8786', with SCHEME one of {', '.join(SCHEDULER_SCHEMES)} and PORT in 1..65535"
+        )
+    return address
+
+
+def read_manifest(path: str | os.PathLike[str], *, require: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The JSON object of a sweep folder's ``sweep.json``, or :class:`SweepError` naming the file and the fault.
+
+    Refused: an unreadable or non-UTF-8 file, invalid or too deeply nested JSON, anything but an
+    object, and an object whose fields named in ``require`` are missing or not JSON objects
+    (``success`` is also checked as a ``[success]`` table).
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as err:
+        raise SweepError(f"{path} is not UTF-8 text (byte {err.object[err.start]:#04x} at offset {err.start})") from err
+    except (OSError, ValueError) as err:
+        raise SweepError(f"{path} cannot be read as the sweep's manifest (JSON): {err}") from err
+    except RecursionError:
+        raise SweepError(f"{path} nests deeper than the JSON reader follows: it is not a sweep manifest") from None
+    if not isinstance(doc, dict):
+        raise SweepError(f"{path} must hold a JSON object (the sweep's manifest), got {type(doc).__name__}")
+    for key in require:
+        if not isinstance(doc.get(key), dict):
+            raise SweepError(f"{path}: field {key!r} must be a JSON object, got {doc.get(key)!r}")
+    if "success" in require:
+        try:
+            success_rule(doc["success"], f"{path}: success")
+        except ConfigError as err:
+            raise SweepError(str(err)) from err
+    return doc
 
 
 def _base_document(raw: object, sweep_file: Path | None) -> tuple[dict[str, Any], str | None]:
@@ -335,6 +417,8 @@ def parse_sweep(doc: Mapping[str, Any], *, source_file: str | None = None) -> Sw
     seeds = doc.get("seeds", 1)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise ConfigError(f"seeds must be an integer >= 1 (runs per point), got {seeds!r}")
+    if seeds > MAX_RUNS:
+        raise ConfigError(f"seeds = {seeds} is above the {MAX_RUNS} runs a sweep may have (MAX_RUNS)")
     combine = doc.get("combine", "grid")
     if combine not in COMBINES:
         raise ConfigError(f"combine must be one of {', '.join(map(repr, COMBINES))}; got {combine!r}")
@@ -351,6 +435,13 @@ def parse_sweep(doc: Mapping[str, Any], *, source_file: str | None = None) -> Sw
     if not isinstance(raw_axes, Mapping):
         raise ConfigError(f"[axes] must be a table of key path = values, got {raw_axes!r}")
     axes = {str(k): expand_axis(str(k), v, sample_seed=sample_seed) for k, v in raw_axes.items()}
+    total = _run_count(axes, combine, seeds)
+    if total > MAX_RUNS:
+        shape = (" × " if combine == "grid" else " zipped with ").join(f"{len(v)} ({k})" for k, v in axes.items())
+        raise ConfigError(
+            f"the sweep expands to {total} runs ({shape or '1 point'}, × {seeds} seeds), above the limit of "
+            f"{MAX_RUNS} runs (MAX_RUNS); use fewer axis values or seeds, or split it into several sweep files"
+        )
     try:
         parse_config(base, source_file=base_file)
     except ConfigError as err:
@@ -384,18 +475,23 @@ def parse_sweep(doc: Mapping[str, Any], *, source_file: str | None = None) -> Sw
         seeds=seeds,
         combine=combine,
         base=base,
-        success=SuccessRule(
-            threshold=_positive(succ, "threshold", 0.004, "success"),
-            from_trial=_integer(succ, "from_trial", 2, "success", lo=1),
-            tolerance=_positive(succ, "tolerance", 1e-3, "success"),
-        ),
+        success=success_rule(succ),
         out=_string(out, "dir", "output"),
         traces=_boolean(out, "traces", "output"),
         decimate=_integer(out, "decimate", 10, "output", lo=1),
-        scheduler=_string(dask, "scheduler", "dask"),
+        scheduler=scheduler_address(_string(dask, "scheduler", "dask"), "dask.scheduler"),
         workers=_integer(dask, "workers", None, "dask", lo=1),
         retries=_integer(dask, "retries", 2, "dask", lo=0) or 0,
         source_file=base_file,
+    )
+
+
+def success_rule(table: Mapping[str, Any], name: str = "success") -> SuccessRule:
+    """The :class:`SuccessRule` of a ``[success]`` table (absent keys: the defaults), checked key by key."""
+    return SuccessRule(
+        threshold=_positive(table, "threshold", 0.004, name),
+        from_trial=_integer(table, "from_trial", 2, name, lo=1),
+        tolerance=_positive(table, "tolerance", 1e-3, name),
     )
 
 

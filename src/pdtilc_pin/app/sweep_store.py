@@ -43,7 +43,7 @@ import pyarrow.parquet as pq
 
 from ..exceptions import SweepError
 from ..metrics import TrialMetrics
-from .sweep import SweepSpec
+from .sweep import SweepSpec, read_manifest
 
 __all__ = ["SweepStore", "metric_columns", "read_table", "row_schema"]
 
@@ -152,7 +152,7 @@ class SweepStore:
         manifest = self.folder / MANIFEST
         mine = self.spec.manifest()
         if manifest.is_file():
-            theirs = json.loads(manifest.read_text(encoding="utf-8"))
+            theirs = read_manifest(manifest)
             if theirs.get("fingerprint") != mine["fingerprint"]:
                 differ = ", ".join(
                     k for k in ("base", "axes", "seeds", "combine", "traces", "decimate") if theirs.get(k) != mine[k]

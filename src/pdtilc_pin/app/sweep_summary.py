@@ -34,7 +34,7 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from ..exceptions import SweepError  # noqa: E402
-from .sweep import SuccessRule  # noqa: E402
+from .sweep import SuccessRule, read_manifest, success_rule  # noqa: E402
 from .sweep_store import MANIFEST, read_table  # noqa: E402
 
 __all__ = ["aggregate_points", "run_outcomes", "summary_markdown", "write_summary"]
@@ -42,8 +42,8 @@ __all__ = ["aggregate_points", "run_outcomes", "summary_markdown", "write_summar
 
 def run_outcomes(folder: str | os.PathLike[str]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The manifest and one record per stored run: params, seed, status, final error, trials to tol, success."""
-    manifest = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
-    rule = SuccessRule(**manifest["success"])
+    manifest = read_manifest(Path(folder) / MANIFEST, require=("axes", "success"))
+    rule = success_rule(manifest["success"])
     axes = list(manifest["axes"])
     table = read_table(folder)
     names = ["point", "run", "seed", "status", "trial", "diverged_trial", "mae_after_ts_max", "peak_torque_max",

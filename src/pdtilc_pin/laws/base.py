@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from .._validation import as_float_array
+from .._validation import as_float_array, check_gain_bound
 from ..exceptions import ConfigError, ParameterError, PdtilcError, ShapeError
 
 if TYPE_CHECKING:
@@ -57,7 +57,9 @@ __all__ = [
 def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None = None) -> np.ndarray:
     """A vector (diagonal) or a symmetric n×n matrix as a float n×n array.
 
-    ``definite=True`` requires positive definiteness, else positive semi-definiteness.
+    ``definite=True`` requires positive definiteness, else positive semi-definiteness. Every
+    entry must be finite and within ±:data:`~pdtilc_pin._validation.MAX_GAIN` (1e12, SI units):
+    the torques of a float64 trial must stay meaningful.
     """
     try:
         arr = as_float_array(value, f"gain {name}")
@@ -75,6 +77,7 @@ def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None =
         raise ShapeError(f"gain {name} is sized for {arr.shape[0]} joints; the robot has {n}")
     if not np.all(np.isfinite(arr)):
         raise ParameterError(f"gain {name} must be finite, got {arr.tolist()}")
+    check_gain_bound(arr, f"gain {name}")
     if not np.allclose(arr, arr.T, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
         raise ParameterError(f"gain {name} must be symmetric, got {arr.tolist()}")
     eig = np.linalg.eigvalsh(arr)
@@ -378,7 +381,8 @@ class LearningLaw(ABC):
 class ParamSpec:
     """What a law's config key accepts.
 
-    A ``gain`` (vector or symmetric matrix), a ``number`` (≥ or > ``lo``) or an ``integer`` (in [lo, hi]).
+    A ``gain`` (vector or symmetric matrix, entries within ±``MAX_GAIN``), a ``number`` (≥ or > ``lo``)
+    or an ``integer`` (in [lo, hi]).
     """
 
     kind: str

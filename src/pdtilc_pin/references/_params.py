@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from ..exceptions import ConfigError
+from ..exceptions import ConfigError, PdtilcWarning
 
 _NUMBER = (int, float, np.integer, np.floating)
 
@@ -106,3 +107,21 @@ def angle_scale(robot: Any, units: str) -> np.ndarray:
     """Per-joint factor to rad (revolute) or m (prismatic): π/180 on revolute joints for ``deg``."""
     revolute = np.array([j.shortname().startswith("JointModelR") for j in list(robot.model.joints)[1:]])
     return np.where(revolute, math.pi / 180.0, 1.0) if units == "deg" else np.ones(robot.nv)
+
+
+def warn_if_degrees(positions: np.ndarray, robot: Any, label: str, units_key: str) -> None:
+    """Warn (:class:`PdtilcWarning`) when a revolute joint's positions given in rad exceed 2π in magnitude.
+
+    More than a full turn is rarely meant on an arm; it is what degrees read as radians look like
+    (10° is 10 rad), and wide joint limits (two_link's ±4π) do not catch it.
+    """
+    revolute = angle_scale(robot, "deg") != 1.0
+    for j in np.flatnonzero(revolute):
+        peak = float(np.max(np.abs(positions[:, j]), initial=0.0))
+        if peak > 2.0 * math.pi:
+            warnings.warn(
+                f"{label}: joint {robot.joint_names[j]!r} reaches |q| = {peak:g} rad, more than a full turn (2π); "
+                f'if the values are in degrees, set {units_key} = "deg"',
+                PdtilcWarning,
+                stacklevel=3,
+            )

@@ -31,7 +31,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..exceptions import ConfigError
-from ._params import Params, angle_scale
+from ._params import Params, angle_scale, warn_if_degrees
 from .base import register_reference
 from .sampled import ENDS, MIN_FREE_SAMPLES, SampledReference
 
@@ -118,8 +118,15 @@ class CsvReference(SampledReference):
         if not file.is_file():
             raise ConfigError(f"{path}.file: CSV file not found: {str(file)!r}")
         data = file.read_bytes()
+        try:
+            text = data.decode("utf-8-sig")
+        except UnicodeDecodeError as err:
+            raise ConfigError(
+                f"{path}.file: {str(file)!r} is not UTF-8 text: byte {data[err.start]:#04x} at offset {err.start} "
+                "(save it as UTF-8 or plain ASCII)"
+            ) from err
         times, positions = read_trajectory_csv(
-            data.decode("utf-8-sig"),
+            text,
             robot,
             units=p["units"],
             min_rows=2 if p["ends"] == "rest" else MIN_FREE_SAMPLES,
@@ -163,6 +170,9 @@ def read_trajectory_csv(
         ConfigError: a missing or unknown joint column (both lists named), a bad header,
             a cell that is not a finite number, times that do not increase strictly from 0,
             fewer than ``min_rows`` rows, or values that fit the joint limits only as degrees.
+
+    Warns:
+        PdtilcWarning: ``units = "rad"`` and a revolute joint beyond ±2π (degrees read as radians?).
 
     """
     rows = _rows(text)
@@ -226,6 +236,7 @@ def read_trajectory_csv(
     positions = values[:, order] * scale
     if units == "rad":
         _refuse_degrees(positions, robot, label, units_key)
+        warn_if_degrees(positions, robot, label, units_key)
     return np.array(times), positions
 
 

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..exceptions import ConfigError
-from ._params import Params, angle_scale
+from ._params import Params, angle_scale, warn_if_degrees
 from .base import register_reference
 from .sampled import SampledReference
 
@@ -96,7 +96,11 @@ class WaypointReference(SampledReference):
     def from_params(
         cls, params: Mapping[str, Any], *, robot: Any, base_dir: str | Path | None = None, path: str = "reference"
     ) -> WaypointReference:
-        """The waypoint reference for ``robot`` (rows must have one entry per joint)."""
+        """The waypoint reference for ``robot`` (rows must have one entry per joint).
+
+        Warns (:class:`~pdtilc_pin.exceptions.PdtilcWarning`) when ``units = "rad"`` and a revolute
+        joint's waypoints exceed ±2π: degrees read as radians.
+        """
         p = cls.parse_params(params, path)
         n = robot.nv
         width = len(p["positions"][0])
@@ -105,8 +109,11 @@ class WaypointReference(SampledReference):
                 f"{path}.positions rows have {width} entries; robot {robot.name!r} has {n} joints {robot.joint_names}"
             )
         scale = angle_scale(robot, p["units"])
+        positions = np.asarray(p["positions"]) * scale
+        if p["units"] == "rad":
+            warn_if_degrees(positions, robot, f"{path}.positions", f"{path}.units")
         velocities = None if p["velocities"] is None else np.asarray(p["velocities"]) * scale
-        return cls(p["times"], np.asarray(p["positions"]) * scale, velocities)
+        return cls(p["times"], positions, velocities)
 
 
 register_reference(WaypointReference)
