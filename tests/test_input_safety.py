@@ -370,6 +370,7 @@ def _sweep_file(tmp_path: Path) -> Path:
         (b"[" * 100_000 + b"]" * 100_000, r"nests deeper"),
         (b'{"axes": {}, "success": {"threshold": "low"}}', r"success.threshold must be a finite number"),
         (b'{"axes": [], "success": {}}', r"field 'axes' must be a JSON object"),
+        (b'{"axes": {}, "success": {"bogus": 1}}', r"success has unknown key 'bogus'"),
     ],
 )
 def test_a_corrupt_or_non_object_sweep_json_exits_2(tmp_path, capsys, manifest, message):
@@ -434,3 +435,9 @@ def test_controller_step_with_a_string_or_bad_q_is_a_shape_error_naming_the_argu
     u = ctrl.step(0.0, np.array([[0.0], [1.0]]), (0.0, 0.0))  # any container of 2 numbers still works
     assert u.shape == (2,) and np.all(np.isfinite(u))
     assert isinstance(ShapeError("x"), PdtilcError)
+
+
+def test_readme_states_the_gain_bound():
+    from pdtilc_pin._validation import MAX_GAIN
+
+    assert f"above {MAX_GAIN:.0e}".replace("+", "") in (ROOT / "README.md").read_text(encoding="utf-8")

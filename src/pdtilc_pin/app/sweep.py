@@ -367,6 +367,9 @@ def read_manifest(path: str | os.PathLike[str], *, require: tuple[str, ...] = ()
         if not isinstance(doc.get(key), dict):
             raise SweepError(f"{path}: field {key!r} must be a JSON object, got {doc.get(key)!r}")
     if "success" in require:
+        extra = sorted(set(doc["success"]) - set(SUCCESS_KEYS))
+        if extra:
+            raise SweepError(f"{path}: success has unknown key {extra[0]!r}; its keys are {', '.join(SUCCESS_KEYS)}")
         try:
             success_rule(doc["success"], f"{path}: success")
         except ConfigError as err:
