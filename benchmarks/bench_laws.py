@@ -25,7 +25,7 @@ from pdtilc_pin import kernel  # noqa: E402
 from pdtilc_pin.app.config import parse_config  # noqa: E402
 from pdtilc_pin.app.experiment import build_experiment  # noqa: E402
 from pdtilc_pin.laws import LAWS  # noqa: E402
-from pdtilc_pin.simulate import TimeGrid, simulate_trial  # noqa: E402
+from pdtilc_pin.sim import TimeGrid, simulate_trial  # noqa: E402
 
 GOAL = 1.3
 

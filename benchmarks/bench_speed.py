@@ -34,7 +34,7 @@ from pdtilc_pin import kernel
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import build_experiment
 from pdtilc_pin.batch import run_ilc_batch
-from pdtilc_pin.simulate import TimeGrid, simulate_trial
+from pdtilc_pin.sim import TimeGrid, simulate_trial
 
 
 def best_of(fn, repeats: int) -> float:

@@ -16,8 +16,7 @@ import numpy as np
 
 import pdtilc_pin as p
 from pdtilc_pin.laws import LawContext, law_from_params
-from pdtilc_pin.sampled import DigitalSettings
-from pdtilc_pin.simulate import TimeGrid, simulate_trial
+from pdtilc_pin.sim import DigitalSettings, TimeGrid, simulate_trial
 
 
 def main() -> None:

@@ -10,8 +10,7 @@ import pdtilc_pin as p
 from pdtilc_pin.controller import Controller
 from pdtilc_pin.laws import LawContext, RealisablePTILC, law_from_params
 from pdtilc_pin.laws.realisable import sampled_loop_bound
-from pdtilc_pin.sampled import DigitalSettings, draw_trial_noise, plant_robot, run_digital_trial
-from pdtilc_pin.simulate import TimeGrid
+from pdtilc_pin.sim import DigitalSettings, TimeGrid, draw_trial_noise, plant_robot, run_digital_trial
 
 REF = p.SinusoidReference.paper()
 SURFACE = p.PredefinedTimeSurface.paper(Ts=0.1)

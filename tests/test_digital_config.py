@@ -10,8 +10,7 @@ from pdtilc_pin import kernel
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import build_experiment
 from pdtilc_pin.laws import LawContext, law_from_params
-from pdtilc_pin.sampled import DigitalSettings
-from pdtilc_pin.simulate import TimeGrid, simulate_trial
+from pdtilc_pin.sim import DigitalSettings, TimeGrid, simulate_trial
 
 
 def _cfg(**sections):

@@ -9,7 +9,7 @@ import pytest
 
 import pdtilc_pin as p
 from pdtilc_pin import kernel
-from pdtilc_pin.simulate import TimeGrid, simulate_trial
+from pdtilc_pin.sim import TimeGrid, simulate_trial
 
 
 def _short_paper_run(**kwargs):

@@ -12,7 +12,7 @@ from pdtilc_pin import kernel
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import build_experiment, run_experiment
 from pdtilc_pin.laws import LAWS, FeedbackForm, LawContext, LearningLaw, QFilter, get_law, law_from_params
-from pdtilc_pin.simulate import TimeGrid, simulate_trial
+from pdtilc_pin.sim import TimeGrid, simulate_trial
 from test_learning import INERTIA, ONE_LINK
 
 requires_kernel = pytest.mark.skipif(kernel.kernel_status() != "compiled", reason=kernel.kernel_status())

@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import pdtilc_pin as p
-from pdtilc_pin.simulate import TimeGrid, simulate_trial
+from pdtilc_pin.sim import TimeGrid, simulate_trial
 
 # A single link turning about the vertical axis: M = I_zz + m·c² is constant, h = 0.
 ONE_LINK = """<robot name="one_link">

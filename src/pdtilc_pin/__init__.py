@@ -52,9 +52,9 @@ from .references import (
 )
 from .results import ILCResult
 from .robot import Robot, available_robots, load_robot
-from .sampled import DigitalSettings, plant_robot
-from .simulate import Trial
+from .sim import DigitalSettings, plant_robot
 from .surface import PredefinedTimeSurface
+from .trial import Trial
 
 __version__ = "0.1.0"
 

@@ -32,19 +32,17 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
 from .laws import LearningLaw, Signals
+from .laws.base import eigenvalues_minv_times
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
-
-if TYPE_CHECKING:
-    from .simulate import Trial
+from .trial import TimeGrid, Trial
 
 __all__ = ["ACCELERATION_ESTIMATES", "DEFAULT_CUTOFF_HZ", "Controller"]
 
@@ -86,8 +84,6 @@ class Controller:
         cutoff: float = DEFAULT_CUTOFF_HZ,
         torque_limit: object = None,
     ) -> None:
-        from .simulate import TimeGrid
-
         n = robot.nv
         if law.n != n:
             raise ShapeError(f"the learning law is sized for {law.n} joints; robot {robot.name!r} has {n}")
@@ -191,8 +187,6 @@ class Controller:
 
     def finish_trial(self) -> Trial:
         """The trial as the controller saw it (measured signals, applied torque), without learning."""
-        from .simulate import Trial, _rho_along
-
         if self._log is None or self._i != self.samples:
             done = 0 if self._log is None else self._i
             raise ParameterError(f"the trial is not finished: {done} of {self.samples} steps were taken")
@@ -258,3 +252,18 @@ def _limit(value: object, n: int) -> np.ndarray:
     if np.any(np.isnan(arr)) or np.any(arr <= 0):
         raise ParameterError(f"torque_limit must be > 0 [N·m] (inf: none), got {arr.tolist()}")
     return arr
+
+
+def _rho_along(law: LearningLaw, mass: np.ndarray | None, mu: np.ndarray | None = None) -> np.ndarray:
+    """The law's contraction factor (ρ((I − M⁻¹·H2)⁻¹) for the paper's) at each sample (NaN if none).
+
+    From μ = eig(M⁻¹·R) computed by the kernel, or from the stacked M(q_i) of the numpy engine.
+    """
+    rows = len(mass) if mass is not None else len(mu) if mu is not None else 0
+    R = law.rho_matrix()
+    if R is None:
+        return np.full(rows, np.nan)
+    if mu is None or mu.shape[-1] != R.shape[0]:
+        assert mass is not None  # the numpy engine returns the stacked M(q_i)
+        mu = eigenvalues_minv_times(mass, R)
+    return np.asarray(law.contraction(mu), dtype=float)

@@ -1,4 +1,4 @@
-"""The compiled trial kernel: the RK4 loop of :mod:`pdtilc_pin.simulate` in C++ over Pinocchio.
+"""The compiled trial kernel: the RK4 loop of :mod:`pdtilc_pin.sim` in C++ over Pinocchio.
 
 Built at install time against pip's ``pin`` headers (see setup.py) as a pybind11 extension
 whose arguments are typed and shape-checked. The model is handed over joint by joint (type,

@@ -33,11 +33,12 @@ from .laws import LearningLaw
 from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
 from .results import ILCResult
 from .robot import Robot
-from .simulate import DEFAULT_DIVERGENCE_BOUND, TimeGrid, simulate_trial
+from .sim import simulate_trial
 from .surface import PredefinedTimeSurface
+from .trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
 
 if TYPE_CHECKING:
-    from .sampled import DigitalSettings
+    from .sim import DigitalSettings
 
 __all__ = ["ProgressPrinter", "paper_initial_states", "run_ilc"]
 
@@ -108,7 +109,7 @@ def run_ilc(
             states): its trials are kept as trials 1..m and the run continues with trial
             m + 1, the memory rebuilt by replaying the law's update over the saved trials,
             so the continued run is bit-identical to an uninterrupted one.
-        digital: run every trial in digital mode (:mod:`pdtilc_pin.sampled`), on the control
+        digital: run every trial in digital mode (:mod:`pdtilc_pin.sim.digital`), on the control
             grid ``digital.period`` (``dt`` is then ignored), against ``plant`` (default ``robot``).
 
     Raises:

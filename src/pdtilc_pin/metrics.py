@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 from .exceptions import ResultFormatError
-from .simulate import Trial
 from .surface import PredefinedTimeSurface
+from .trial import Trial
 
 __all__ = ["DEFAULT_SETTLE_TOL", "DEFAULT_TRANSIENT_S", "TrialMetrics", "torque_steps", "trial_metrics"]
 

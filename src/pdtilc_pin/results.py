@@ -31,8 +31,8 @@ from . import storage
 from .exceptions import OutputFolderError, PdtilcError, ResultFormatError
 from .metrics import OPTIONAL_KEYS, TrialMetrics
 from .references import describe_reference, reference_from_dict
-from .simulate import Trial
 from .surface import PredefinedTimeSurface
+from .trial import Trial
 
 __all__ = ["ILCResult", "saved_reference"]
 

@@ -16,7 +16,7 @@ from ..exceptions import DisturbanceError, DivergenceError, ParameterError, Pdti
 from ..laws import LAWS
 from ..learning import ProgressPrinter
 from ..results import ILCResult
-from ..simulate import ENGINES
+from ..sim import ENGINES
 from .config import ExperimentConfig
 from .paper import (
     LAMBDA_READINGS,
@@ -63,8 +63,8 @@ def _lam_label(lam: float) -> str:
 
 def _check_paper_args(args: argparse.Namespace) -> None:
     """Refuse bad arguments before anything runs, prints or is written (the checks run_ilc makes)."""
-    from ..simulate import TimeGrid
     from ..surface import PredefinedTimeSurface
+    from ..trial import TimeGrid
 
     if args.trials < 1:
         raise ParameterError(f"--trials must be an integer >= 1, got {args.trials}")

@@ -30,7 +30,7 @@ from ..exceptions import ConfigError, MemoryLimitError
 from ..laws import LAWS, PDTypeILC, get_law
 from ..laws.base import ParamSpec
 from ..references import reference_class, reference_config_keys, reference_config_types
-from ..sampled import DigitalSettings
+from ..sim import DigitalSettings
 from ..storage import check_run_memory
 
 if sys.version_info >= (3, 11):
@@ -39,7 +39,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 _DIGITAL = DigitalSettings()
-"""The digital mode's defaults, stated once in :class:`~pdtilc_pin.sampled.DigitalSettings`."""
+"""The digital mode's defaults, stated once in :class:`~pdtilc_pin.sim.digital.DigitalSettings`."""
 
 __all__ = ["ExperimentConfig", "load_config", "parse_config", "shipped_configs"]
 

@@ -17,9 +17,9 @@ from ..learning import ProgressPrinter, paper_initial_states, run_ilc
 from ..references import SinusoidReference, check_reference_limits, reference_class, sample_reference
 from ..results import ILCResult
 from ..robot import Robot, load_robot
-from ..sampled import DigitalSettings, plant_robot
-from ..simulate import TimeGrid
+from ..sim import DigitalSettings, plant_robot
 from ..surface import PredefinedTimeSurface
+from ..trial import TimeGrid
 from .config import ExperimentConfig
 from .plots import write_figures
 from .report import console_table, settling_verdict, write_report

@@ -43,7 +43,7 @@ from .base import (
 from .pd import pd_gains
 
 if TYPE_CHECKING:
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["ArimotoILC"]
 

@@ -38,7 +38,7 @@ from ..exceptions import ConfigError, ParameterError, PdtilcError, ShapeError
 
 if TYPE_CHECKING:
     from ..robot import Robot
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = [
     "FeedbackForm",

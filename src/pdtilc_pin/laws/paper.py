@@ -29,7 +29,7 @@ from .base import (
 )
 
 if TYPE_CHECKING:
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["PDTypeILC"]
 

@@ -19,7 +19,7 @@ from ..exceptions import ShapeError
 from .base import GAIN, POSITIVE, FeedbackForm, LawContext, LearningLaw, Params, gain_matrix
 
 if TYPE_CHECKING:
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["FixedGainFeedback", "PDFeedback", "pd_gains"]
 

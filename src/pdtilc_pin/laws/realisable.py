@@ -43,7 +43,7 @@ from .base import GAIN, Q_FILTER_SPECS, FeedbackForm, LawContext, LearningLaw, P
 
 if TYPE_CHECKING:
     from ..robot import Robot
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["RealisablePTILC", "sampled_loop_bound"]
 

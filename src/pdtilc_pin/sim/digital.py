@@ -11,7 +11,7 @@ quant rounds to the encoder's 2π/counts [rad]; n_q, n_v are white Gaussian; d_n
 sinusoid per joint, new every trial. The plant (M_p, h_p) may differ from the controller's model
 (:func:`plant_robot`: payload at the last link, mass scale). Every random number is drawn up front
 from ``default_rng([seed, k])`` (:func:`draw_trial_noise`), so a run is reproducible and any engine
-sees the same samples. The returned :class:`~pdtilc_pin.simulate.Trial` is what the controller saw.
+sees the same samples. The returned :class:`~pdtilc_pin.trial.Trial` is what the controller saw.
 """
 
 from __future__ import annotations
@@ -20,20 +20,19 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
-from . import kernel
-from .controller import DEFAULT_CUTOFF_HZ, Controller
-from .disturbance import depends_on_state, sample_disturbance
-from .exceptions import DivergenceError, ParameterError, ShapeError
-from .laws import LearningLaw
-from .robot import Robot
+from ..controller import DEFAULT_CUTOFF_HZ, Controller
+from ..disturbance import depends_on_state, sample_disturbance
+from ..exceptions import DivergenceError, ParameterError, ShapeError
+from ..laws import LearningLaw
+from ..robot import Robot
 
 if TYPE_CHECKING:
-    from .simulate import Trial
+    from ..trial import Trial
 
 __all__ = [
     "DEFAULT_SUBSTEPS",
@@ -41,7 +40,6 @@ __all__ = [
     "TrialNoise",
     "digital_instability",
     "draw_trial_noise",
-    "plant_robot",
     "run_digital_trial",
 ]
 
@@ -147,29 +145,6 @@ def draw_trial_noise(settings: DigitalSettings, samples: int, n: int, trial_inde
     omega = rng.uniform(0.5, 5.0, n)
     phase = rng.uniform(0.0, 2.0 * math.pi, n)
     return TrialNoise(nq, nv, amp, omega, phase)
-
-
-def plant_robot(robot: Robot, *, payload: float = 0.0, mass_scale: float = 1.0) -> Robot:
-    """A copy of ``robot`` whose links weigh ``mass_scale`` times more, with a point ``payload`` [kg].
-
-    Every link's mass and rotational inertia scale by ``mass_scale`` (centres of mass unchanged);
-    the payload is a point mass at the end-effector frame, added to the inertia of its joint.
-    """
-    if not (math.isfinite(payload) and payload >= 0):
-        raise ParameterError(f"plant payload must be >= 0 [kg], got {payload!r}")
-    if not (math.isfinite(mass_scale) and mass_scale > 0):
-        raise ParameterError(f"plant mass_scale must be > 0, got {mass_scale!r}")
-    if payload == 0.0 and mass_scale == 1.0:
-        return robot
-    model = robot.model.copy()
-    for j in range(1, model.njoints):
-        old = model.inertias[j]
-        model.inertias[j] = pin.Inertia(old.mass * mass_scale, old.lever.copy(), old.inertia * mass_scale)
-    if payload > 0.0:
-        frame = model.frames[robot.frame_id(robot.end_effector_frame())]
-        point = pin.Inertia(payload, frame.placement.translation.copy(), np.zeros((3, 3)))
-        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + point
-    return dataclasses.replace(robot, model=model, data=model.createData(), name=f"{robot.name} (plant)")
 
 
 def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: float) -> str:
@@ -301,87 +276,3 @@ def _diverged(
         trial=trial_index,
         time=float(t_fail),
     )
-
-
-def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot) -> str:
-    """The empty string when the compiled kernel can run this digital trial, else why not."""
-    if lib is None:
-        return kernel.kernel_status()
-    if not hasattr(lib.Kernel, "run_digital"):
-        return "the compiled kernel predates the digital mode (rebuild it)"
-    if law.form() is None:
-        return f"the law {type(law).__qualname__} has no generic feedback form"
-    if not (kernel.supports_model(robot.model) and kernel.supports_model(plant.model)):
-        return "the model has a joint type the kernel does not know"
-    return ""
-
-
-def run_digital_trial_compiled(
-    lib: Any,
-    plant: Robot,
-    controller: Controller,
-    x0: np.ndarray,
-    settings: DigitalSettings,
-    noise: TrialNoise,
-    *,
-    disturbance: Callable[..., object] | None = None,
-    divergence_bound: float = 1.0e4,
-    trial_index: int = 1,
-    record: dict[str, np.ndarray] | None = None,
-) -> Trial:
-    """:func:`run_digital_trial` in the compiled kernel: the same trial, the controller's step in C++."""
-    from .simulate import Trial, _rho_along
-
-    n, steps, tc = plant.nv, controller.grid.steps, controller.period
-    form = controller.law.form()
-    assert form is not None
-    x0 = np.ascontiguousarray(x0, dtype=float)
-    if x0.shape != (2 * n,):
-        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
-    sf = controller.surface
-    k = kernel.build_kernel(lib, controller.robot.model)
-    arrays = kernel.model_arrays(plant.model)
-    arrays.pop("njoints")
-    k.set_plant(**arrays)
-    status, fail_time, out = k.run_digital(
-        controller._qd,
-        controller._vd,
-        controller._ad,
-        controller._decay,
-        np.ascontiguousarray(controller.memory, dtype=float),
-        stage_disturbance(settings, noise, disturbance, steps, tc, n),
-        noise.q,
-        noise.v,
-        **form.matrices(),
-        model_term=form.model,
-        surface=(sf.c, sf.a, sf.b, sf.lam, sf.alpha, sf.eps),
-        x0=x0,
-        steps=steps,
-        dt=tc,
-        substeps=settings.substeps,
-        sensor_delay=settings.sensor_delay,
-        actuator_delay=settings.actuator_delay,
-        encoder_step=2.0 * math.pi / settings.encoder_counts if settings.encoder_counts else 0.0,
-        filtered=controller.acceleration == "filtered",
-        beta=controller._beta,
-        limit=controller.torque_limit,
-        bound=divergence_bound,
-    )
-    if record is not None:
-        record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
-    if status == 1:
-        i = int(round(fail_time / tc))
-        raise _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound)
-    if status == 3:
-        raise DivergenceError(
-            f"trial {trial_index}: the controller's torque turned non-finite at t = {fail_time:.6g} s",
-            trial=trial_index,
-            time=float(fail_time),
-        )
-    if status != 0:
-        raise DivergenceError(
-            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
-        )
-    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    rho = _rho_along(controller.law, out["mass"])
-    return Trial(t=controller.grid.times, rho=rho, x0=x0.copy(), s0=np.array(out["s0"]), **{m: out[m] for m in names})

@@ -1,0 +1,41 @@
+"""Running one trial: the ideal and the digital mode, the plant, the engines.
+
+- :mod:`~pdtilc_pin.sim.engines`: the engine registry ``ENGINES`` and :func:`simulate_trial`;
+- :mod:`~pdtilc_pin.sim.ideal`: the ideal mode in numpy (the reference implementation);
+- :mod:`~pdtilc_pin.sim.digital`: the digital mode (:class:`DigitalSettings`, the sampled-data loop);
+- :mod:`~pdtilc_pin.sim.plant`: the plant the trial runs on;
+- :mod:`~pdtilc_pin.sim.compiled`: the adapters to the compiled kernel;
+- :mod:`~pdtilc_pin.sim.errors`: the errors of a failed trial.
+"""
+
+from ..trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid, Trial
+from .compiled import compiled_digital, run_digital_trial_compiled
+from .digital import (
+    DEFAULT_SUBSTEPS,
+    DigitalSettings,
+    TrialNoise,
+    digital_instability,
+    draw_trial_noise,
+    run_digital_trial,
+    stage_disturbance,
+)
+from .engines import ENGINES, simulate_trial
+from .plant import plant_robot
+
+__all__ = [
+    "DEFAULT_DIVERGENCE_BOUND",
+    "DEFAULT_SUBSTEPS",
+    "ENGINES",
+    "DigitalSettings",
+    "TimeGrid",
+    "Trial",
+    "TrialNoise",
+    "compiled_digital",
+    "digital_instability",
+    "draw_trial_noise",
+    "plant_robot",
+    "run_digital_trial",
+    "run_digital_trial_compiled",
+    "simulate_trial",
+    "stage_disturbance",
+]
