@@ -10,7 +10,9 @@ import pytest
 import pdtilc_pin as p
 from pdtilc_pin.app.config import load_config, parse_config
 from pdtilc_pin.app.experiment import build_experiment, run_experiment
-from pdtilc_pin.defaults import default_gains, default_reference, joint_ranges
+from pdtilc_pin.laws.paper import default_gains
+from pdtilc_pin.references.sinusoid import default_reference
+from pdtilc_pin.robot import joint_ranges
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 

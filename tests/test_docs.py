@@ -88,8 +88,8 @@ def test_speed_block_never_prints_nan():
 def test_readme_gain_margin_is_what_the_code_does():
     import inspect
 
-    from pdtilc_pin.defaults import default_gains
     from pdtilc_pin.laws import PDTypeILC
+    from pdtilc_pin.laws.paper import default_gains
 
     margin = PDTypeILC.DEFAULT_MARGIN
     assert inspect.signature(default_gains).parameters["margin"].default == margin

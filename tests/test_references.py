@@ -11,7 +11,6 @@ import pytest
 import pdtilc_pin as p
 from pdtilc_pin.app.config import SECTIONS, parse_config
 from pdtilc_pin.app.experiment import build_experiment, run_experiment
-from pdtilc_pin.defaults import default_reference, degenerate_limits, joint_ranges
 from pdtilc_pin.exceptions import ConfigError, DegenerateLimitsWarning, ReferenceLimitError
 from pdtilc_pin.references import (
     REFERENCES,
@@ -26,8 +25,10 @@ from pdtilc_pin.references import (
     reference_from_dict,
     register_reference,
 )
+from pdtilc_pin.references.sinusoid import default_reference
 from pdtilc_pin.resources import example_robot_data_dir
 from pdtilc_pin.results import saved_reference
+from pdtilc_pin.robot import degenerate_limits, joint_ranges
 
 UR5_HOME = [0.0, -1.5, 1.2, -1.2, -1.5, 0.0]
 
@@ -539,7 +540,7 @@ def test_waypoint_and_min_jerk_keys_in_degrees_and_defaults():
         "'shoulder_lift_joint', 'elbow_joint', 'wrist_1_joint', 'wrist_2_joint', 'wrist_3_joint']"
     )
     mj = MinJerkReference.from_params({"goal": [10.0], "move_time": 2.0, "units": "deg"}, robot=robot)
-    np.testing.assert_allclose(mj.start, p.defaults.home_configuration(robot))
+    np.testing.assert_allclose(mj.start, p.robot.home_configuration(robot))
     np.testing.assert_allclose(mj.goal, np.radians(10.0))
     np.testing.assert_allclose(mj.position(5.0), mj.goal)
     with pytest.raises(ConfigError) as err:

@@ -32,7 +32,7 @@ from .exceptions import (
 from .laws import LearningLaw
 from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
 from .results import ILCResult
-from .robot import Robot
+from .robot import Robot, joint_ranges, velocity_limits
 from .sim import simulate_trial
 from .surface import PredefinedTimeSurface
 from .trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
@@ -40,7 +40,7 @@ from .trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
 if TYPE_CHECKING:
     from .sim import DigitalSettings
 
-__all__ = ["ProgressPrinter", "paper_initial_states", "run_ilc"]
+__all__ = ["ProgressPrinter", "default_initial_states", "paper_initial_states", "run_ilc"]
 
 ProgressFn = Callable[[int, int, "ILCResult"], None]
 
@@ -49,6 +49,29 @@ def paper_initial_states(trials: int, n: int, seed: int | None = None, spread: f
     """The paper's x0 = (rand(2n) − 0.5)·spread per trial: q(0), q̇(0) uniform in ±spread/2."""
     rng = np.random.default_rng(seed)
     return (rng.random((trials, 2 * n)) - 0.5) * spread
+
+
+def default_initial_states(
+    robot: Robot,
+    trials: int,
+    *,
+    center: np.ndarray,
+    position_fraction: float = 0.1,
+    velocity_fraction: float = 0.1,
+    seed: int | None = None,
+) -> np.ndarray:
+    """Initial states x0 = (q(0), q̇(0)), one row per trial.
+
+    q(0) is uniform in center ± position_fraction·range/2 (clipped to the limits) and
+    q̇(0) uniform in ±velocity_fraction·v_max.
+    """
+    rng = np.random.default_rng(seed)
+    lower, upper, span = joint_ranges(robot)
+    n = robot.nv
+    unit = rng.random((trials, 2 * n)) * 2.0 - 1.0
+    q0 = np.clip(center + unit[:, :n] * position_fraction * span / 2, lower, upper)
+    v0 = unit[:, n:] * velocity_fraction * velocity_limits(robot)
+    return np.hstack([q0, v0])
 
 
 class ProgressPrinter:

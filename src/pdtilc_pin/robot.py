@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,7 @@ from lxml import etree
 
 from ._validation import as_vector
 from .exceptions import (
+    DegenerateLimitsWarning,
     MissingInertiaError,
     NoActuatedJointError,
     ParameterError,
@@ -465,3 +467,71 @@ def _links_without_inertial(xml: str) -> list[str]:
         if massless:
             names.append(str(link.get("name", "?")))
     return names
+
+
+# -- joint limits, with stand-ins where the URDF says nothing (used for the defaults) ----------
+
+UNBOUNDED_RANGE = 2.0 * math.pi  # [rad], the range used for a continuous joint
+UNKNOWN_VELOCITY = 2.0  # [rad/s], used where the URDF gives no velocity limit
+
+
+def degenerate_limits(robot: Robot) -> tuple[list[str], list[str]]:
+    """Joints whose URDF limits say nothing: (lower = upper position limits, zero velocity limits).
+
+    Some exporters write ``lower = upper = 0`` and ``velocity = 0`` for "no limit" (e.g.
+    example-robot-data's ``double_pendulum``); a missing ``velocity`` attribute also reads as 0.
+    """
+    lower, upper = robot.position_limits
+    flat = np.isfinite(lower) & np.isfinite(upper) & (upper <= lower)
+    still = np.array(robot.model.velocityLimit, dtype=float) == 0.0
+    names = robot.joint_names
+    return [names[i] for i in np.flatnonzero(flat)], [names[i] for i in np.flatnonzero(still)]
+
+
+def _warn_degenerate(robot: Robot, position: bool) -> None:
+    flat, still = degenerate_limits(robot)
+    if position and flat:
+        message = (
+            f"robot {robot.name!r}: joints {flat} have lower = upper position limits in the URDF; "
+            f"treating them as unbounded: the defaults use a ±π rad range around 0 and the reference "
+            "limit check skips them"
+        )
+    elif not position and still:
+        message = (
+            f"robot {robot.name!r}: joints {still} have a zero (or missing) velocity limit in the URDF; "
+            f"the defaults assume {UNKNOWN_VELOCITY:g} rad/s and the reference limit check skips them"
+        )
+    else:
+        return
+    # One warning per robot and kind: Python's default filter shows a repeated message once.
+    warnings.warn(DegenerateLimitsWarning(message), stacklevel=2)
+
+
+def joint_ranges(robot: Robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lower, upper, range) with ±π around 0 standing in for unbounded joints.
+
+    Joints with lower = upper in the URDF (see :func:`degenerate_limits`) count as
+    unbounded too, with a :class:`~pdtilc_pin.exceptions.DegenerateLimitsWarning`.
+    """
+    lower, upper = robot.position_limits
+    flat = np.isfinite(lower) & np.isfinite(upper) & (upper <= lower)
+    if flat.any():
+        _warn_degenerate(robot, position=True)
+        lower, upper = np.where(flat, -np.inf, lower), np.where(flat, np.inf, upper)
+    lower = np.where(np.isfinite(lower), lower, -UNBOUNDED_RANGE / 2)
+    upper = np.where(np.isfinite(upper), upper, UNBOUNDED_RANGE / 2)
+    return lower, upper, upper - lower
+
+
+def home_configuration(robot: Robot) -> np.ndarray:
+    """Mid-range of every joint [rad or m]."""
+    lower, upper, _ = joint_ranges(robot)
+    return 0.5 * (lower + upper)
+
+
+def velocity_limits(robot: Robot) -> np.ndarray:
+    """URDF velocity limits, with a modest stand-in where none (or 0) is given [rad/s], with a warning for 0."""
+    vel = robot.velocity_limits
+    if (np.array(robot.model.velocityLimit, dtype=float) == 0.0).any():
+        _warn_degenerate(robot, position=False)
+    return np.where(np.isfinite(vel), vel, UNKNOWN_VELOCITY)

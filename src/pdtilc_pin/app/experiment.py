@@ -9,14 +9,13 @@ from typing import Any
 
 import numpy as np
 
-from ..defaults import default_initial_states, degenerate_limits
 from ..disturbance import SinusoidDisturbance, paper_disturbance
 from ..exceptions import ConfigError, PdtilcError, ShapeError
 from ..laws import LawContext, LearningLaw, law_from_params
-from ..learning import ProgressPrinter, paper_initial_states, run_ilc
+from ..learning import ProgressPrinter, default_initial_states, paper_initial_states, run_ilc
 from ..references import SinusoidReference, check_reference_limits, reference_class, sample_reference
 from ..results import ILCResult
-from ..robot import Robot, load_robot
+from ..robot import Robot, degenerate_limits, load_robot
 from ..sim import DigitalSettings, plant_robot
 from ..surface import PredefinedTimeSurface
 from ..trial import TimeGrid

@@ -29,6 +29,7 @@ from .base import (
 )
 
 if TYPE_CHECKING:
+    from ..robot import Robot
     from ..trial import Trial
 
 __all__ = ["PDTypeILC"]
@@ -90,8 +91,6 @@ class PDTypeILC(LearningLaw):
             return cls(H1, H2, q_filter=q_filter)
         margin = p.number("margin", cls.DEFAULT_MARGIN, lo=0.5)
         rate = p.number("rate", cls.DEFAULT_RATE)
-        from ..defaults import default_gains
-
         law = default_gains(ctx.robot, ctx.configurations, margin=margin, rate=rate)
         ctx.notes.append(
             f"gains derived from M(q) (margin {margin:g}, rate {rate:g} 1/s): "
@@ -123,3 +122,18 @@ class PDTypeILC(LearningLaw):
     def params(self) -> dict[str, object]:
         """Gains for saved metadata."""
         return {"H1": self.H1.tolist(), "H2": self.H2.tolist()}
+
+
+def default_gains(robot: Robot, configurations: np.ndarray, *, margin: float = 25.0, rate: float = 2.0) -> PDTypeILC:
+    """Diagonal H2 with every μ = eig(M⁻¹·H2) ≥ 2·margin at the given configurations; H1 = rate·H2.
+
+    Then ρ((I − M⁻¹·H2)⁻¹) = max 1/|1 − μ| ≤ 1/(2·margin − 1) there.
+    """
+    masses = np.array([robot.mass_matrix(q) for q in configurations])
+    d = masses[:, np.arange(robot.nv), np.arange(robot.nv)].max(axis=0)
+    scale = 1.0 / np.sqrt(d)
+    # eig(M⁻¹·D) = 1 / eig(D^(−1/2)·M·D^(−1/2)).
+    normalised = masses * scale[None, :, None] * scale[None, None, :]
+    mu_min = 1.0 / np.linalg.eigvalsh(normalised).max()
+    h2 = d * (2.0 * margin / mu_min)
+    return PDTypeILC(H1=rate * h2, H2=h2)

@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..exceptions import ConfigError, ParameterError, ShapeError
+from ..robot import home_configuration
 from ._params import Params, angle_scale, per_joint
 from .base import register_reference
 
@@ -115,8 +116,6 @@ class MinJerkReference:
         cls, params: Mapping[str, Any], *, robot: Any, base_dir: str | Path | None = None, path: str = "reference"
     ) -> MinJerkReference:
         """The move for ``robot``; ``start`` defaults to the mid-range of every joint."""
-        from ..defaults import home_configuration
-
         p = cls.parse_params(params, path)
         n = robot.nv
         scale = angle_scale(robot, p["units"])

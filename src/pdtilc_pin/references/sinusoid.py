@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,6 +11,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..exceptions import ConfigError, ParameterError, ShapeError
+from ..robot import Robot, home_configuration, joint_ranges, velocity_limits
 from ._params import Params, per_joint
 from .base import register_reference
 
@@ -102,7 +104,7 @@ class SinusoidReference:
 
         Keys: ``preset`` ("auto" or "paper"), ``amplitude`` [rad], ``omega`` [rad/s],
         ``phase`` [rad], ``offset`` [rad] (1 or n entries each), ``amplitude_fraction`` in
-        (0, 0.5] and ``speed_fraction`` in (0, 1] (see :func:`~pdtilc_pin.defaults.default_reference`).
+        (0, 0.5] and ``speed_fraction`` in (0, 1] (see :func:`default_reference`).
         """
         p = Params(table, path, cls.name, cls.keys)
         out: dict[str, Any] = {"preset": p.string("preset", "auto", ("auto", "paper"))}
@@ -121,9 +123,7 @@ class SinusoidReference:
     def from_params(
         cls, params: Mapping[str, Any], *, robot: Any, base_dir: str | Path | None = None, path: str = "reference"
     ) -> SinusoidReference:
-        """The paper's preset, or :func:`~pdtilc_pin.defaults.default_reference` with the given keys overriding."""
-        from ..defaults import default_reference
-
+        """The paper's preset, or :func:`default_reference` with the given keys overriding."""
         p = cls.parse_params(params, path)
         n = robot.nv
         if p["preset"] == "paper":
@@ -141,3 +141,27 @@ class SinusoidReference:
 
 
 register_reference(SinusoidReference)
+
+
+def default_reference(
+    robot: Robot,
+    *,
+    amplitude_fraction: float = 0.15,
+    max_amplitude: float = 0.5,
+    max_omega: float = 1.5,
+    speed_fraction: float = 0.25,
+    offset: np.ndarray | None = None,
+) -> SinusoidReference:
+    """q_d,i = home_i + A_i·sin(ω_i·t + φ_i), inside the limits and slow enough to follow.
+
+    A_i = min(amplitude_fraction·range_i, max_amplitude) [rad], ω_i = min(max_omega,
+    speed_fraction·v_max,i / A_i) [rad/s], ω_i spread over [0.7, 1]·ω_i, φ_i = i·2π/n.
+    """
+    _, _, span = joint_ranges(robot)
+    n = robot.nv
+    amplitude = np.minimum(amplitude_fraction * span, max_amplitude)
+    omega = np.minimum(max_omega, speed_fraction * velocity_limits(robot) / np.maximum(amplitude, 1e-9))
+    omega = omega * np.linspace(1.0, 0.7, n)
+    phase = np.arange(n) * 2.0 * math.pi / max(n, 1)
+    home = home_configuration(robot) if offset is None else np.asarray(offset, dtype=float)
+    return SinusoidReference(amplitude=amplitude, omega=omega, phase=phase, offset=home)
