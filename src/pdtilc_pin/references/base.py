@@ -133,14 +133,14 @@ def describe_reference(reference: Any, times: np.ndarray) -> dict[str, Any] | No
     cls = type(reference)
     if REFERENCES.get(str(getattr(cls, "name", ""))) is cls:
         return {"type": cls.name, **reference.to_dict()}
-    from .sampled import SampledReference
+    sampled = REFERENCES["sampled"]  # registered by references/sampled.py, which imports this module
 
     times = np.asarray(times, dtype=float)
     first = np.atleast_1d(np.asarray(reference.position(0.0), dtype=float))
     qd, vd, ad = sample_reference(reference, times, len(first))
     # The dict SampledReference.to_dict() would give, without building the interpolant here.
     return {
-        "type": SampledReference.name,
+        "type": sampled.name,
         "times": times.tolist(),
         "positions": qd.tolist(),
         "velocities": vd.tolist(),
