@@ -162,3 +162,7 @@ class ResumeError(PdtilcError, ValueError):
 
 class MissingInertiaError(RobotLoadError, ValueError):
     """A moving link without mass or inertia, so M(q) is singular (the message names the link)."""
+
+
+class MissingDependencyError(PdtilcError, ImportError):
+    """An optional extra that a setting needs is not installed (the message names the pip command)."""

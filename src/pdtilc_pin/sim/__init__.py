@@ -3,7 +3,10 @@
 - :mod:`~pdtilc_pin.sim.engines`: the engine registry ``ENGINES`` and :func:`simulate_trial`;
 - :mod:`~pdtilc_pin.sim.ideal`: the ideal mode in numpy (the reference implementation);
 - :mod:`~pdtilc_pin.sim.digital`: the digital mode (:class:`DigitalSettings`, the sampled-data loop);
-- :mod:`~pdtilc_pin.sim.plant`: the plant the trial runs on;
+- :mod:`~pdtilc_pin.sim.setup`: :class:`TrialSetup`, what a trial needs (robot, reference, surface,
+  grid, disturbance, mode, plant, engine);
+- :mod:`~pdtilc_pin.sim.plant`: the :class:`Plant` protocol, the Pinocchio plant, :class:`PlantSettings`;
+- :mod:`~pdtilc_pin.sim.mujoco_plant`: the MuJoCo plant (optional extra ``mujoco``; imported on demand);
 - :mod:`~pdtilc_pin.sim.compiled`: the adapters to the compiled kernel;
 - :mod:`~pdtilc_pin.sim.errors`: the errors of a failed trial.
 """
@@ -19,13 +22,23 @@ from .digital import (
     run_digital_trial,
     stage_disturbance,
 )
-from .engines import ENGINES, simulate_trial
-from .plant import plant_robot
+from .engines import ENGINES, run_trial, simulate_trial
+from .plant import PLANT_ENGINES, PinocchioPlant, Plant, PlantSettings, as_plant, plant_robot
+from .setup import MODES, TrialSetup, trial_step
 
 __all__ = [
     "DEFAULT_DIVERGENCE_BOUND",
     "DEFAULT_SUBSTEPS",
     "ENGINES",
+    "MODES",
+    "PLANT_ENGINES",
+    "PinocchioPlant",
+    "Plant",
+    "PlantSettings",
+    "TrialSetup",
+    "as_plant",
+    "run_trial",
+    "trial_step",
     "DigitalSettings",
     "TimeGrid",
     "Trial",

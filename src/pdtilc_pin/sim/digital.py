@@ -5,13 +5,14 @@ Every control period Tc, at t_i = i·Tc::
     q_m(t_i) = quant(q(t_(i−ds))) + n_q,   q̇_m(t_i) = q̇(t_(i−ds)) + n_v      (sensors, delay ds samples)
     u_i      = controller.step(t_i, q_m, q̇_m)                                  (saturated)
     τ(t)     = sat(u_(i−da)) on [t_i, t_(i+1))                                 (ZOH, actuator delay da)
-    M_p(q)·q̈ + h_p(q, q̇) = τ + d(t) + d_nr,k(t)                               (the plant, RK4 substeps)
+    M_p(q)·q̈ + h_p(q, q̇) + f_p(q̇) = τ + d(t) + d_nr,k(t)                     (the plant, substeps per period)
 
 quant rounds to the encoder's 2π/counts [rad]; n_q, n_v are white Gaussian; d_nr,k is a random
-sinusoid per joint, new every trial. The plant (M_p, h_p) may differ from the controller's model
-(:func:`plant_robot`: payload at the last link, mass scale). Every random number is drawn up front
-from ``default_rng([seed, k])`` (:func:`draw_trial_noise`), so a run is reproducible and any engine
-sees the same samples. The returned :class:`~pdtilc_pin.trial.Trial` is what the controller saw.
+sinusoid per joint, new every trial. The plant (M_p, h_p, f_p) may differ from the controller's model
+(:mod:`~pdtilc_pin.sim.plant`: payload at the last link, mass scale; MuJoCo with friction f_p).
+Every random number is drawn up front from ``default_rng([seed, k])`` (:func:`draw_trial_noise`),
+so a run is reproducible and any engine sees the same samples. The returned
+:class:`~pdtilc_pin.trial.Trial` is what the controller saw.
 """
 
 from __future__ import annotations
@@ -23,13 +24,13 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
 from ..controller import DEFAULT_CUTOFF_HZ, Controller
 from ..disturbance import depends_on_state, sample_disturbance
 from ..exceptions import DivergenceError, ParameterError, ShapeError
 from ..laws import LearningLaw
 from ..robot import Robot
+from .plant import Plant, as_plant
 
 if TYPE_CHECKING:
     from ..trial import Trial
@@ -175,7 +176,7 @@ def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: f
 
 
 def run_digital_trial(
-    plant: Robot,
+    plant: Robot | Plant,
     controller: Controller,
     x0: np.ndarray,
     settings: DigitalSettings,
@@ -188,12 +189,14 @@ def run_digital_trial(
 ) -> Trial:
     """One sampled-data trial: the controller (memory as it holds it) against ``plant`` from x0 (numpy engine).
 
+    ``plant``: a :class:`~pdtilc_pin.sim.plant.Plant`, or a Robot (its Pinocchio model, RK4 substeps).
+
     ``record``, when given, receives the plant's true ``q``, ``v`` at the control instants and the
     ``torque`` τ it received over each period (the last row: zeros), samples × n.
     """
+    plant = as_plant(plant)
     n, steps, tc = plant.nv, controller.grid.steps, controller.period
     sub = settings.substeps
-    h = tc / sub
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (2 * n,):
         raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
@@ -209,7 +212,7 @@ def run_digital_trial(
     applied = np.zeros((steps + 1, n))
     if record is not None:
         record.update(q=true_q, v=true_v, torque=applied)
-    model, data = plant.model, plant.model.createData()
+    advance = plant.start_trial(tc, sub)
     q, v = x0[:n].copy(), x0[n:].copy()
     controller.start_trial()
     for i in range(steps + 1):
@@ -223,17 +226,7 @@ def run_digital_trial(
         tau = np.clip(commands[i - da], -limit, limit) if i >= da else np.zeros(n)
         applied[i] = tau
         base = 2 * i * sub
-        for s in range(sub):
-            k = base + 2 * s
-            a1 = pin.aba(model, data, q, v, tau + d[k])
-            v2 = v + 0.5 * h * a1
-            a2 = pin.aba(model, data, q + 0.5 * h * v, v2, tau + d[k + 1])
-            v3 = v + 0.5 * h * a2
-            a3 = pin.aba(model, data, q + 0.5 * h * v2, v3, tau + d[k + 1])
-            v4 = v + h * a3
-            a4 = pin.aba(model, data, q + h * v3, v4, tau + d[k + 2])
-            q = q + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-            v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        q, v = advance(q, v, tau, d[base : base + 2 * sub + 1])
         if (
             not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
             or max(np.abs(q).max(), np.abs(v).max()) > divergence_bound

@@ -27,8 +27,10 @@ from ..trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid, Trial
 from .compiled import _run_compiled, compiled_digital, run_digital_trial_compiled
 from .digital import DigitalSettings, digital_instability, draw_trial_noise, run_digital_trial
 from .ideal import _run_python, _StageInputs
+from .plant import PinocchioPlant, Plant, as_plant
+from .setup import TrialSetup
 
-__all__ = ["ENGINES", "simulate_trial"]
+__all__ = ["ENGINES", "run_trial", "simulate_trial"]
 
 
 ENGINES = ("auto", "compiled", "python")
@@ -49,9 +51,9 @@ def simulate_trial(
     trial_index: int = 1,
     engine: str = "auto",
     digital: DigitalSettings | None = None,
-    plant: Robot | None = None,
+    plant: Plant | Robot | None = None,
 ) -> Trial:
-    """Run one trial from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0).
+    """Run one trial from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0): :func:`run_trial` of a :class:`TrialSetup`.
 
     Args:
         engine: ``"auto"`` (compiled kernel when it applies), ``"compiled"`` or ``"python"``.
@@ -60,12 +62,37 @@ def simulate_trial(
         digital: run the sampled-data (digital) mode instead of the ideal one: the
             :class:`~pdtilc_pin.controller.Controller` every ``digital.period`` (= ``grid.dt``),
             against ``plant`` (default: ``robot``, the controller's model); see :mod:`pdtilc_pin.sim.digital`.
+        plant: a :class:`~pdtilc_pin.sim.plant.Plant` or a Robot (digital mode only).
 
     Raises:
         DivergenceError: the state turned non-finite or left ``divergence_bound``
             (the message gives the trial and the time).
 
     """
+    if engine not in ENGINES:
+        raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
+    if plant is not None and plant.nv != robot.nv:
+        raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
+    setup = TrialSetup(
+        robot,
+        reference,
+        surface,
+        grid,
+        disturbance=disturbance,
+        digital=digital,
+        plant=None if plant is None else as_plant(plant),
+        engine=engine,
+        divergence_bound=divergence_bound,
+    )
+    return run_trial(setup, law, x0, u_memory, trial_index=trial_index)
+
+
+def run_trial(
+    setup: TrialSetup, law: LearningLaw, x0: np.ndarray, u_memory: np.ndarray | None, *, trial_index: int = 1
+) -> Trial:
+    """One trial of ``setup`` under ``law`` from x0 = (q(0), q̇(0)) with memory u_k (None: u_0 ≡ 0)."""
+    robot, reference, grid, engine = setup.robot, setup.reference, setup.grid, setup.engine
+    disturbance, divergence_bound = setup.disturbance, setup.divergence_bound
     n = robot.nv
     if engine not in ENGINES:
         raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
@@ -77,29 +104,13 @@ def simulate_trial(
     if not np.all(np.isfinite(x0)):
         raise ParameterError(f"initial state must be finite, got {x0.tolist()}")
     steps = grid.steps
-    surface = surface.at_step(grid.dt)  # ε tied to the step where the surface leaves it open
+    surface = setup.surface.at_step(grid.dt)  # ε tied to the step where the surface leaves it open
     if u_memory is None:
         u_memory = np.zeros((steps + 1, n))
     if u_memory.shape != (steps + 1, n):
         raise ShapeError(f"u_memory must have shape ({steps + 1}, {n}), got {u_memory.shape}")
-    if digital is not None:
-        return _run_digital(
-            robot,
-            reference,
-            surface,
-            law,
-            x0,
-            u_memory,
-            grid,
-            digital,
-            plant,
-            disturbance,
-            divergence_bound,
-            trial_index,
-            engine,
-        )
-    if plant is not None and plant is not robot:
-        raise ParameterError("a plant other than the model runs in digital mode only (pass digital=DigitalSettings())")
+    if setup.digital is not None:
+        return _run_digital(setup, surface, law, x0, u_memory, trial_index)
 
     half = grid.half_times
     qd, vd, ad = sample_reference(reference, half, n)
@@ -132,26 +143,24 @@ def simulate_trial(
 
 
 def _run_digital(
-    robot: Robot,
-    reference: object,
+    setup: TrialSetup,
     surface: PredefinedTimeSurface,
     law: LearningLaw,
     x0: np.ndarray,
     u_memory: np.ndarray,
-    grid: TimeGrid,
-    digital: DigitalSettings,
-    plant: Robot | None,
-    disturbance: Callable[..., object] | None,
-    bound: float,
     trial_index: int,
-    engine: str,
 ) -> Trial:
-    """The digital mode: the controller every period against the plant (numpy engine)."""
-    if abs(grid.dt - digital.period) > 1e-12 * digital.period:
-        raise ParameterError(f"digital mode runs on the control grid: dt = {grid.dt!r} s must equal the period")
-    if plant is not None and plant.nv != robot.nv:
-        raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
-    plant = plant if plant is not None else robot
+    """The digital mode: the controller every period against the plant (compiled for a Pinocchio plant)."""
+    robot, grid, engine, bound, disturbance = (
+        setup.robot,
+        setup.grid,
+        setup.engine,
+        setup.divergence_bound,
+        setup.disturbance,
+    )
+    digital = setup.digital
+    assert digital is not None
+    plant = setup.true_plant
     why = digital_instability(law, robot, x0[: robot.nv], digital.period) if digital.check_stability else ""
     if why:
         raise DivergenceError(
@@ -160,16 +169,20 @@ def _run_digital(
             trial=trial_index,
             time=0.0,
         )
-    ctrl = digital.controller(robot, reference, surface, law, grid.duration)
+    ctrl = digital.controller(robot, setup.reference, surface, law, grid.duration)
     ctrl.memory = np.array(u_memory, dtype=float)
     noise = draw_trial_noise(digital, grid.steps + 1, robot.nv, trial_index)
     if engine != "python":
-        lib = kernel.load_kernel()
-        why_not = compiled_digital(lib, law, robot, plant)
+        if isinstance(plant, PinocchioPlant):
+            lib = kernel.load_kernel()
+            why_not = compiled_digital(lib, law, robot, plant.robot)
+        else:
+            why_not = f"the compiled digital loop runs the Pinocchio plant only, not {type(plant).__name__}"
         if not why_not:
+            assert isinstance(plant, PinocchioPlant)
             return run_digital_trial_compiled(
                 lib,
-                plant,
+                plant.robot,
                 ctrl,
                 x0,
                 digital,
