@@ -4,8 +4,8 @@
 - :mod:`~pdtilc_pin.sim.ideal`: the ideal mode in numpy (the reference implementation);
 - :mod:`~pdtilc_pin.sim.digital`: the digital mode (:class:`DigitalSettings`, the sampled-data loop);
 - :mod:`~pdtilc_pin.sim.setup`: :class:`TrialSetup`, what a trial needs (robot, reference, surface,
-  grid, disturbance, mode, plant, engine);
-- :mod:`~pdtilc_pin.sim.plant`: the :class:`Plant` protocol, the Pinocchio plant, :class:`PlantSettings`;
+  grid, disturbance, mode, plant, engine) and :class:`PlantSettings` (which plant);
+- :mod:`~pdtilc_pin.sim.plant`: the :class:`Plant` protocol and the Pinocchio plant;
 - :mod:`~pdtilc_pin.sim.mujoco_plant`: the MuJoCo plant (optional extra ``mujoco``; imported on demand);
 - :mod:`~pdtilc_pin.sim.compiled`: the adapters to the compiled kernel;
 - :mod:`~pdtilc_pin.sim.errors`: the errors of a failed trial.
@@ -23,8 +23,8 @@ from .digital import (
     stage_disturbance,
 )
 from .engines import ENGINES, run_trial, simulate_trial
-from .plant import PLANT_ENGINES, PinocchioPlant, Plant, PlantSettings, as_plant, plant_robot
-from .setup import MODES, TrialSetup, trial_step
+from .plant import PLANT_ENGINES, PinocchioPlant, Plant, as_plant, plant_robot
+from .setup import MODES, PlantSettings, TrialSetup, trial_step
 
 __all__ = [
     "DEFAULT_DIVERGENCE_BOUND",

@@ -14,23 +14,21 @@ The controller never sees M_p, h_p or f_p (its law uses its own model). Two plan
   stepped by MuJoCo's integrator with timestep Tc / substeps, with per-joint Coulomb friction,
   viscous damping and armature (the optional extra ``pip install "pdtilc_pin[mujoco]"``).
 
-:class:`PlantSettings` (the config's ``[plant]`` table) says which, and :meth:`PlantSettings.build` builds it.
+:class:`~pdtilc_pin.sim.setup.PlantSettings` (the config's ``[plant]`` table) says which and builds it.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import importlib.util
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 import pinocchio as pin
 
-from ..exceptions import MissingDependencyError, ParameterError
+from ..exceptions import ParameterError
 from ..robot import Robot
 
 __all__ = [
@@ -39,7 +37,6 @@ __all__ = [
     "PeriodStep",
     "PinocchioPlant",
     "Plant",
-    "PlantSettings",
     "as_plant",
     "plant_robot",
 ]
@@ -129,93 +126,6 @@ def as_plant(plant: Plant | Robot) -> Plant:
     if not isinstance(plant, Plant):
         raise ParameterError(f"a plant must be a Robot or a Plant (start_trial, nv, name), got {type(plant).__name__}")
     return plant
-
-
-def _per_joint(value: float | tuple[float, ...], n: int, what: str, unit: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ParameterError(f"plant {what} must be a number or {n} numbers (one per joint), got {value!r}")
-    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
-        raise ParameterError(f"plant {what} must be >= 0 [{unit}] per joint, got {arr.tolist()}")
-    return arr
-
-
-@dataclass(frozen=True)
-class PlantSettings:
-    """Which plant a digital trial runs on, and how it differs from the controller's model ([plant]).
-
-    Attributes:
-        engine: ``"pinocchio"`` (the robot's model) or ``"mujoco"`` (needs the ``mujoco`` extra).
-        payload: point mass at the end-effector frame [kg]; mass_scale: factor on every link's mass and
-            rotational inertia.
-        friction: Coulomb friction per joint [N·m] (MuJoCo's ``frictionloss``); damping: viscous
-            damping per joint [N·m·s/rad]; armature: rotor inertia per joint [kg·m²] (MuJoCo only).
-        model: a MuJoCo MJCF file to use instead of the URDF (joints matched to the URDF's by name).
-        integrator: MuJoCo's integrator (:data:`MUJOCO_INTEGRATORS`); its timestep is Tc / substeps.
-
-    """
-
-    engine: str = "pinocchio"
-    payload: float = 0.0
-    mass_scale: float = 1.0
-    friction: float | tuple[float, ...] = 0.0
-    damping: float | tuple[float, ...] = 0.0
-    armature: float | tuple[float, ...] = 0.0
-    model: str | None = None
-    integrator: str = "RK4"
-
-    def __post_init__(self) -> None:
-        if self.engine not in PLANT_ENGINES:
-            raise ParameterError(f"plant engine must be one of {PLANT_ENGINES}, got {self.engine!r}")
-        if self.integrator not in MUJOCO_INTEGRATORS:
-            raise ParameterError(f"plant integrator must be one of {MUJOCO_INTEGRATORS}, got {self.integrator!r}")
-        if self.engine == "pinocchio":
-            extra = [k for k in ("friction", "damping", "armature") if np.any(np.asarray(getattr(self, k)) != 0)]
-            if extra or self.model is not None:
-                named = ", ".join(extra + (["model"] if self.model is not None else []))
-                raise ParameterError(
-                    f"plant {named} needs engine = 'mujoco' (the Pinocchio plant has no friction, damping, "
-                    "armature or MJCF model)"
-                )
-
-    @property
-    def changes_model(self) -> bool:
-        """True when the plant differs from the controller's model (or is another engine)."""
-        return self.engine != "pinocchio" or self.payload != 0.0 or self.mass_scale != 1.0
-
-    def build(self, robot: Robot, *, base_dir: str | Path | None = None) -> Plant:
-        """The plant for ``robot`` (the controller's model), built once per run."""
-        if self.engine == "pinocchio":
-            return PinocchioPlant(plant_robot(robot, payload=self.payload, mass_scale=self.mass_scale))
-        if importlib.util.find_spec("mujoco") is None:
-            raise MissingDependencyError(
-                "plant engine 'mujoco' needs the mujoco package, which is not installed: "
-                'pip install "pdtilc_pin[mujoco]" (or pip install mujoco)'
-            )
-        from .mujoco_plant import MuJoCoPlant
-
-        n = robot.nv
-        model = None
-        if self.model is not None:
-            model = Path(self.model)
-            if base_dir is not None and not model.is_absolute():
-                model = Path(base_dir) / model
-        return MuJoCoPlant.from_robot(
-            robot,
-            mjcf=model,
-            friction=_per_joint(self.friction, n, "friction", "N·m"),
-            damping=_per_joint(self.damping, n, "damping", "N·m·s/rad"),
-            armature=_per_joint(self.armature, n, "armature", "kg·m²"),
-            payload=self.payload,
-            mass_scale=self.mass_scale,
-            integrator=self.integrator,
-        )
-
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready, for saved metadata."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
 
 def plant_robot(robot: Robot, *, payload: float = 0.0, mass_scale: float = 1.0) -> Robot:

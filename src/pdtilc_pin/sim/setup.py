@@ -7,18 +7,22 @@ The same setup drives :func:`~pdtilc_pin.sim.engines.run_trial` (one trial),
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
 
 from .._validation import as_real
-from ..exceptions import ParameterError, ShapeError
+from ..exceptions import MissingDependencyError, ParameterError, ShapeError
 from ..robot import Robot
 from ..surface import PredefinedTimeSurface
 from ..trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
 from .digital import DigitalSettings
-from .plant import PinocchioPlant, Plant, as_plant
+from .plant import MUJOCO_INTEGRATORS, PLANT_ENGINES, PinocchioPlant, Plant, as_plant, plant_robot
 
-__all__ = ["MODES", "TrialSetup", "trial_step"]
+__all__ = ["MODES", "PlantSettings", "TrialSetup", "trial_step"]
 
 MODES = ("ideal", "digital")
 """``ideal``: the exact algebraic loop at every RK4 stage; ``digital``: a sampled controller every period."""
@@ -30,6 +34,94 @@ def trial_step(dt: float, digital: DigitalSettings | None) -> float:
     The one place where "which step applies" is decided (the run, the batch and the config use it).
     """
     return float(digital.period) if digital is not None else float(dt)
+
+
+def _per_joint(value: float | tuple[float, ...], n: int, what: str, unit: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ParameterError(f"plant {what} must be a number or {n} numbers (one per joint), got {value!r}")
+    if not (np.all(np.isfinite(arr)) and np.all(arr >= 0)):
+        raise ParameterError(f"plant {what} must be >= 0 [{unit}] per joint, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class PlantSettings:
+    """Which plant a digital trial runs on, and how it differs from the controller's model ([plant]).
+
+    Attributes:
+        engine: ``"pinocchio"`` (the robot's model) or ``"mujoco"`` (needs the ``mujoco`` extra).
+        payload: point mass at the end-effector frame [kg]; mass_scale: factor on every link's mass and
+            rotational inertia.
+        friction: Coulomb friction per joint [N·m] (MuJoCo's ``frictionloss``); damping: viscous
+            damping per joint [N·m·s/rad]; armature: rotor inertia per joint [kg·m²] (MuJoCo only).
+        model: a MuJoCo MJCF file to use instead of the URDF (joints matched to the URDF's by name).
+        integrator: MuJoCo's integrator (:data:`MUJOCO_INTEGRATORS`); its timestep is Tc / substeps.
+
+    """
+
+    engine: str = "pinocchio"
+    payload: float = 0.0
+    mass_scale: float = 1.0
+    friction: float | tuple[float, ...] = 0.0
+    damping: float | tuple[float, ...] = 0.0
+    armature: float | tuple[float, ...] = 0.0
+    model: str | None = None
+    integrator: str = "RK4"
+
+    def __post_init__(self) -> None:
+        if self.engine not in PLANT_ENGINES:
+            raise ParameterError(f"plant engine must be one of {PLANT_ENGINES}, got {self.engine!r}")
+        if self.integrator not in MUJOCO_INTEGRATORS:
+            raise ParameterError(f"plant integrator must be one of {MUJOCO_INTEGRATORS}, got {self.integrator!r}")
+        if self.engine == "pinocchio":
+            extra = [k for k in ("friction", "damping", "armature") if np.any(np.asarray(getattr(self, k)) != 0)]
+            if extra or self.model is not None:
+                named = ", ".join(extra + (["model"] if self.model is not None else []))
+                raise ParameterError(
+                    f"plant {named} needs engine = 'mujoco' (the Pinocchio plant has no friction, damping, "
+                    "armature or MJCF model)"
+                )
+
+    @property
+    def changes_model(self) -> bool:
+        """True when the plant differs from the controller's model (or is another engine)."""
+        return self.engine != "pinocchio" or self.payload != 0.0 or self.mass_scale != 1.0
+
+    def build(self, robot: Robot, *, base_dir: str | Path | None = None) -> Plant:
+        """The plant for ``robot`` (the controller's model), built once per run."""
+        if self.engine == "pinocchio":
+            return PinocchioPlant(plant_robot(robot, payload=self.payload, mass_scale=self.mass_scale))
+        try:
+            from .mujoco_plant import MuJoCoPlant
+        except ImportError as err:
+            raise MissingDependencyError(
+                f"plant engine 'mujoco' needs the mujoco package, which does not import ({err}): "
+                'pip install "pdtilc_pin[mujoco]" (the extra), or pip install mujoco'
+            ) from err
+
+        n = robot.nv
+        model = None
+        if self.model is not None:
+            model = Path(self.model)
+            if base_dir is not None and not model.is_absolute():
+                model = Path(base_dir) / model
+        return MuJoCoPlant.from_robot(
+            robot,
+            mjcf=model,
+            friction=_per_joint(self.friction, n, "friction", "N·m"),
+            damping=_per_joint(self.damping, n, "damping", "N·m·s/rad"),
+            armature=_per_joint(self.armature, n, "armature", "kg·m²"),
+            payload=self.payload,
+            mass_scale=self.mass_scale,
+            integrator=self.integrator,
+        )
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready, for saved metadata."""
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
 
 
 @dataclass(frozen=True)
