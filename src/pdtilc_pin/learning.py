@@ -8,6 +8,7 @@ of trial k; u_0 ≡ 0). Initial states default to the paper's
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -19,7 +20,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from . import storage
-from ._validation import as_real
 from .disturbance import guard_disturbance
 from .exceptions import (
     ConvergenceConditionWarning,
@@ -33,14 +33,14 @@ from .laws import LearningLaw
 from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
 from .results import ILCResult
 from .robot import Robot, joint_ranges, velocity_limits
-from .sim import simulate_trial
+from .sim import TrialSetup, run_trial
 from .surface import PredefinedTimeSurface
 from .trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
 
 if TYPE_CHECKING:
-    from .sim import DigitalSettings
+    from .sim import DigitalSettings, Plant
 
-__all__ = ["ProgressPrinter", "default_initial_states", "paper_initial_states", "run_ilc"]
+__all__ = ["ProgressPrinter", "default_initial_states", "paper_initial_states", "run_ilc", "run_setup"]
 
 ProgressFn = Callable[[int, int, "ILCResult"], None]
 
@@ -116,7 +116,7 @@ def run_ilc(
     engine: str = "auto",
     resume: ILCResult | None = None,
     digital: DigitalSettings | None = None,
-    plant: Robot | None = None,
+    plant: Plant | Robot | None = None,
 ) -> ILCResult:
     """Run ``trials`` learning trials of ``duration`` seconds and return an :class:`ILCResult`.
 
@@ -134,6 +134,8 @@ def run_ilc(
             so the continued run is bit-identical to an uninterrupted one.
         digital: run every trial in digital mode (:mod:`pdtilc_pin.sim.digital`), on the control
             grid ``digital.period`` (``dt`` is then ignored), against ``plant`` (default ``robot``).
+        plant: the digital mode's plant: a :class:`~pdtilc_pin.sim.plant.Plant` (e.g. MuJoCo's,
+            :meth:`~pdtilc_pin.sim.setup.PlantSettings.build`) or a Robot.
 
     Raises:
         ParameterError, ShapeError: bad arguments (named in the message).
@@ -143,10 +145,52 @@ def run_ilc(
         ResumeError: ``resume`` comes from another run (robot, surface, law, grid or initial states).
 
     """
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
+    setup = TrialSetup.build(
+        robot,
+        reference,
+        surface,
+        duration=duration,
+        dt=dt,
+        disturbance=disturbance,
+        digital=digital,
+        plant=plant,
+        engine=engine,
+        divergence_bound=divergence_bound,
+    )
+    return run_setup(
+        setup,
+        law,
+        trials=trials,
+        initial_states=initial_states,
+        seed=seed,
+        progress=progress,
+        settle_tol=settle_tol,
+        transient_s=transient_s,
+        resume=resume,
+    )
+
+
+def run_setup(
+    setup: TrialSetup,
+    law: LearningLaw,
+    *,
+    trials: int,
+    initial_states: np.ndarray | None = None,
+    seed: int | None = None,
+    progress: ProgressFn | bool | None = None,
+    settle_tol: float = DEFAULT_SETTLE_TOL,
+    transient_s: float = DEFAULT_TRANSIENT_S,
+    resume: ILCResult | None = None,
+) -> ILCResult:
+    """:func:`run_ilc` on a :class:`~pdtilc_pin.sim.setup.TrialSetup` (the same arguments, the same result)."""
+    robot, reference, surface, grid = setup.robot, setup.reference, setup.surface, setup.grid
+    disturbance = setup.disturbance
     n = robot.nv
     if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
         raise ParameterError(f"trials must be an integer >= 1, got {trials!r}")
-    grid = TimeGrid(as_real(duration, "duration"), as_real(dt if digital is None else digital.period, "dt"))
+    duration = grid.duration
     storage.check_run_memory(int(trials), grid.steps, n)
     if not surface.Ts < duration:
         raise ParameterError(
@@ -175,9 +219,10 @@ def run_ilc(
         disturbance=disturbance,
         seed=seed if initial_states is None else None,
     )
-    if digital is not None:
-        result.meta["digital"] = digital.to_dict()
-        result.meta["plant_mass"] = (plant or robot).total_mass
+    if setup.digital is not None:
+        result.meta["digital"] = setup.digital.to_dict()
+        result.meta["plant_mass"] = setup.true_plant.total_mass
+        result.meta["plant"] = setup.true_plant.name
     memory = np.zeros((grid.steps + 1, n))
     first = 1
     if resume is not None:
@@ -185,24 +230,10 @@ def run_ilc(
         first = len(resume) + 1
         for trial in result.trials:  # the memory as the law's update built it, trial by trial
             memory = law.next_memory(memory, trial)
-    guarded = guard_disturbance(disturbance)
+    guarded = dataclasses.replace(setup, disturbance=guard_disturbance(disturbance))
     for k in range(first, int(trials) + 1):
         try:
-            trial = simulate_trial(
-                robot,
-                reference,
-                surface,
-                law,
-                x0s[k - 1],
-                memory,
-                grid,
-                disturbance=guarded,
-                divergence_bound=divergence_bound,
-                trial_index=k,
-                engine=engine,
-                digital=digital,
-                plant=plant,
-            )
+            trial = run_trial(guarded, law, x0s[k - 1], memory, trial_index=k)
         except DivergenceError as err:
             err.partial = result
             raise
@@ -221,7 +252,7 @@ def run_ilc(
                     f"(max {metrics.rho_max:.4g} along the trial); the {law.name or type(law).__name__} law's "
                     f"convergence condition fails: {law.convergence_hint()}"
                 ),
-                stacklevel=2,
+                stacklevel=3,
             )
         result.append(trial, metrics)
         memory = law.next_memory(memory, trial)

@@ -154,6 +154,9 @@ class TrialSetup:
         if self.plant is not None:
             object.__setattr__(self, "plant", as_plant(self.plant))
             assert self.plant is not None
+            if isinstance(self.plant, PinocchioPlant) and self.plant.robot is self.robot:
+                object.__setattr__(self, "plant", None)  # the robot itself: the default
+                return
             if self.digital is None and not (isinstance(self.plant, PinocchioPlant) and self.plant.robot is self.robot):
                 raise ParameterError(
                     "a plant other than the model runs in digital mode only (pass digital=DigitalSettings())"
