@@ -151,18 +151,17 @@ class TrialSetup:
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND
 
     def __post_init__(self) -> None:
-        if self.plant is not None:
-            object.__setattr__(self, "plant", as_plant(self.plant))
-            assert self.plant is not None
-            if isinstance(self.plant, PinocchioPlant) and self.plant.robot is self.robot:
-                object.__setattr__(self, "plant", None)  # the robot itself: the default
-                return
-            if self.digital is None and not (isinstance(self.plant, PinocchioPlant) and self.plant.robot is self.robot):
+        plant = None if self.plant is None else as_plant(self.plant)
+        if isinstance(plant, PinocchioPlant) and plant.robot is self.robot:
+            plant = None  # the robot itself: the default
+        object.__setattr__(self, "plant", plant)
+        if plant is not None:
+            if self.digital is None:
                 raise ParameterError(
                     "a plant other than the model runs in digital mode only (pass digital=DigitalSettings())"
                 )
-            if self.plant.nv != self.robot.nv:
-                raise ShapeError(f"the plant has {self.plant.nv} joints; the controller's model has {self.robot.nv}")
+            if plant.nv != self.robot.nv:
+                raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {self.robot.nv}")
         if self.digital is not None and abs(self.grid.dt - self.digital.period) > 1e-12 * self.digital.period:
             raise ParameterError(
                 f"digital mode runs on the control grid: dt = {self.grid.dt!r} s must equal the period"
