@@ -21,17 +21,19 @@ import math
 import os
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from ..controller import ACCELERATION_ESTIMATES
-from ..exceptions import ConfigError, MemoryLimitError
+from ..exceptions import ConfigError, MemoryLimitError, PdtilcError
 from ..laws import LAWS, PDTypeILC, get_law
 from ..laws.base import ParamSpec
 from ..references import reference_class, reference_config_keys, reference_config_types
-from ..sim import DigitalSettings
+from ..sim import ENGINES, MODES, DigitalSettings, PlantSettings, trial_step
+from ..sim.plant import MUJOCO_INTEGRATORS, PLANT_ENGINES
 from ..storage import check_run_memory
+from ..surface import PredefinedTimeSurface
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -40,6 +42,16 @@ else:  # pragma: no cover
 
 _DIGITAL = DigitalSettings()
 """The digital mode's defaults, stated once in :class:`~pdtilc_pin.sim.digital.DigitalSettings`."""
+_PLANT = PlantSettings()
+"""The plant's defaults, stated once in :class:`~pdtilc_pin.sim.setup.PlantSettings`."""
+_SURFACE: dict[str, Any] = {f.name: f.default for f in fields(PredefinedTimeSurface) if f.name != "Ts"}
+"""The surface's defaults, stated once in :class:`~pdtilc_pin.surface.PredefinedTimeSurface`."""
+
+_SECTION_FIELDS = {
+    "digital_settings": tuple(f.name for f in fields(DigitalSettings) if f.name not in ("seed", "torque_limit")),
+    "plant": tuple(f.name for f in fields(PlantSettings)),
+}
+"""The typed sections' fields, readable (and overridable) under their own names: ``config.period``."""
 
 __all__ = ["ExperimentConfig", "load_config", "parse_config", "shipped_configs"]
 
@@ -160,23 +172,16 @@ class ExperimentConfig:
     robot: str
     locked_joints: tuple[str, ...] | dict[str, float] | None = None
     gravity: tuple[float, ...] | None = None
-    reference_preset: str = "auto"
-    amplitude: tuple[float, ...] | None = None
-    omega: tuple[float, ...] | None = None
-    phase: tuple[float, ...] | None = None
-    offset: tuple[float, ...] | None = None
-    amplitude_fraction: float = 0.15
-    speed_fraction: float = 0.25
     reference_type: str = "sinusoid"
     reference_params: dict[str, Any] = field(default_factory=dict, compare=False)
     check_limits: bool = True
     Ts: float | None = None
-    lam: float = 0.5
-    a: float = 1.4
-    b: float = 1.0
-    alpha: float = 100.0
-    t_delta: float | None = None
-    eps: float | None = None  # None: tied to dt (PredefinedTimeSurface.step_eps)
+    lam: float = _SURFACE["lam"]
+    a: float = _SURFACE["a"]
+    b: float = _SURFACE["b"]
+    alpha: float = _SURFACE["alpha"]
+    t_delta: float | None = _SURFACE["t_delta"]
+    eps: float | None = _SURFACE["eps"]  # None: tied to dt (PredefinedTimeSurface.step_eps)
     law_type: str = "paper"
     law_params: dict[str, Any] = field(default_factory=dict)
     law_path: str = "law"
@@ -199,20 +204,21 @@ class ExperimentConfig:
     html: bool = False
     source_file: str | None = field(default=None, compare=False)
     mode: str = "ideal"
-    period: float = _DIGITAL.period
-    substeps: int = _DIGITAL.substeps
-    noise_q: float = _DIGITAL.noise_q
-    noise_v: float = _DIGITAL.noise_v
-    encoder_counts: int = _DIGITAL.encoder_counts
-    sensor_delay: int = _DIGITAL.sensor_delay
-    acceleration: str = _DIGITAL.acceleration
-    cutoff: float = _DIGITAL.cutoff
-    torque_limit: tuple[float, ...] | str | None = None
-    actuator_delay: int = _DIGITAL.actuator_delay
-    payload: float = 0.0
-    mass_scale: float = 1.0
-    nonrepetitive: float = _DIGITAL.nonrepetitive
-    check_stability: bool = _DIGITAL.check_stability
+    digital_settings: DigitalSettings = _DIGITAL
+    torque_limit: tuple[float, ...] | str | None = None  # None: the URDF's efforts; "none": no limit
+    plant: PlantSettings = _PLANT
+
+    def __getattr__(self, name: str) -> Any:
+        """A typed section's field under its own name (``config.period``, ``config.payload``)."""
+        for section, names in _SECTION_FIELDS.items():
+            if name in names:
+                return getattr(object.__getattribute__(self, section), name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def step(self) -> float:
+        """The trial's step [s]: controller.period in digital mode, else run.dt (:func:`~pdtilc_pin.sim.trial_step`)."""
+        return trial_step(self.dt, self.digital_settings if self.mode == "digital" else None)
 
     def robot_source(self) -> str:
         """The robot source, with a relative URDF path resolved against the config file."""
@@ -238,9 +244,19 @@ class ExperimentConfig:
         return replace(self, law_type=name, law_params=dict(self.law_tables.get(name, {})), law_path=f"law.{name}")
 
     def with_overrides(self, **changes: Any) -> ExperimentConfig:
-        """A copy with command-line overrides (None values are ignored), re-validated."""
+        """A copy with overrides (None values are ignored), re-validated.
+
+        A typed section's field may be given under its own name (``period=2e-3``, ``payload=1.0``).
+        """
         given = {k: v for k, v in changes.items() if v is not None}
         _check_overrides(given)
+        for section, names in _SECTION_FIELDS.items():
+            part = {k: given.pop(k) for k in names if k in given}
+            if part:
+                try:
+                    given[section] = replace(given.get(section, getattr(self, section)), **part)
+                except PdtilcError as err:
+                    raise ConfigError(f"{section}: {err}") from err
         updated = replace(self, **given)
         _check_consistency(updated)
         return updated
@@ -260,7 +276,7 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "simulation": ("substeps",),
     "sensors": ("noise_q", "noise_v", "encoder_counts", "delay", "acceleration", "cutoff"),
     "actuators": ("torque_limit", "delay"),
-    "plant": ("payload", "mass_scale"),
+    "plant": ("engine", "payload", "mass_scale", "friction", "damping", "armature", "model", "integrator"),
 }
 
 
@@ -307,23 +323,16 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         robot=robot.string("source", None) or "",
         locked_joints=locked,
         gravity=robot.floats("gravity", length=3),
-        reference_preset=ref.string("preset", "auto", choices=("auto", "paper")) or "auto",
-        amplitude=ref.floats("amplitude"),
-        omega=ref.floats("omega"),
-        phase=ref.floats("phase"),
-        offset=ref.floats("offset"),
-        amplitude_fraction=ref.number("amplitude_fraction", 0.15, lo=0.0, hi=0.5, lo_open=True) or 0.15,
-        speed_fraction=ref.number("speed_fraction", 0.25, lo=0.0, hi=1.0, lo_open=True) or 0.25,
         reference_type=ref.string("type", "sinusoid", choices=reference_config_types()) or "sinusoid",
         reference_params=_reference_params(ref),
         check_limits=ref.boolean("check_limits", True),
         Ts=sur.number("Ts", None, lo=0.0, lo_open=True),
-        lam=sur.number("lam", 0.5, lo=0.0, hi=1.0, lo_open=True, hi_open=True) or 0.5,
-        a=sur.number("a", 1.4, lo=0.0, lo_open=True) or 1.4,
-        b=sur.number("b", 1.0, lo=0.0, lo_open=True) or 1.0,
-        alpha=sur.number("alpha", 100.0, lo=0.0, lo_open=True) or 100.0,
+        lam=sur.number("lam", _SURFACE["lam"], lo=0.0, hi=1.0, lo_open=True, hi_open=True) or _SURFACE["lam"],
+        a=sur.number("a", _SURFACE["a"], lo=0.0, lo_open=True) or _SURFACE["a"],
+        b=sur.number("b", _SURFACE["b"], lo=0.0, lo_open=True) or _SURFACE["b"],
+        alpha=sur.number("alpha", _SURFACE["alpha"], lo=0.0, lo_open=True) or _SURFACE["alpha"],
         t_delta=t_delta,
-        eps=sur.number("eps", None, lo=0.0),
+        eps=sur.number("eps", _SURFACE["eps"], lo=0.0),
         law_type=law_type,
         law_params=law_params,
         law_path=law_path,
@@ -332,7 +341,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         duration=run.number("duration", 10.0, lo=0.0, lo_open=True) or 10.0,
         dt=run.number("dt", 1e-3, lo=0.0, hi=0.1, lo_open=True) or 1e-3,
         seed=seed,
-        engine=run.string("engine", "auto", choices=("auto", "compiled", "python")) or "auto",
+        engine=run.string("engine", ENGINES[0], choices=ENGINES) or ENGINES[0],
         initial_mode=init.string("mode", "auto", choices=("auto", "paper", "explicit")) or "auto",
         position_fraction=init.number("position_fraction", 0.1, lo=0.0, hi=1.0) or 0.0,
         velocity_fraction=init.number("velocity_fraction", 0.1, lo=0.0, hi=1.0) or 0.0,
@@ -346,7 +355,7 @@ def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> E
         html=out.boolean("html", False),
         source_file=source_file,
     )
-    config = replace(config, **_parse_digital(s))
+    config = replace(config, **_parse_digital(s, source_file))
     _check_consistency(config)
     return config
 
@@ -359,8 +368,8 @@ def _reference_params(ref: _Section) -> dict[str, Any]:
     return params
 
 
-def _parse_digital(s: dict[str, _Section]) -> dict[str, Any]:
-    """[controller], [simulation], [sensors], [actuators], [plant] and disturbance.nonrepetitive."""
+def _parse_digital(s: dict[str, _Section], source_file: str | None) -> dict[str, Any]:
+    """[controller], [simulation], [sensors], [actuators], [plant] and disturbance.nonrepetitive: typed sections."""
     ctl, sim, sen, act, plant, dist = (
         s[k] for k in ("controller", "simulation", "sensors", "actuators", "plant", "disturbance")
     )
@@ -376,23 +385,45 @@ def _parse_digital(s: dict[str, _Section]) -> dict[str, Any]:
             if limit is not None and min(limit) <= 0:
                 raise ConfigError(f"actuators.torque_limit must be > 0 [N·m] (or 'none'), got {raw!r}")
     cutoff = sen.number("cutoff", _DIGITAL.cutoff, lo=0.0, lo_open=True, hi=0.5 / period, hi_open=True)
+    digital = DigitalSettings(
+        period=period,
+        substeps=sim.integer("substeps", _DIGITAL.substeps, lo=1) or _DIGITAL.substeps,
+        noise_q=sen.number("noise_q", _DIGITAL.noise_q, lo=0.0) or 0.0,
+        noise_v=sen.number("noise_v", _DIGITAL.noise_v, lo=0.0) or 0.0,
+        encoder_counts=sen.integer("encoder_counts", _DIGITAL.encoder_counts, lo=0) or 0,
+        sensor_delay=sen.integer("delay", _DIGITAL.sensor_delay, lo=0) or 0,
+        acceleration=sen.string("acceleration", _DIGITAL.acceleration, choices=ACCELERATION_ESTIMATES)
+        or _DIGITAL.acceleration,
+        cutoff=cutoff if cutoff is not None else _DIGITAL.cutoff,
+        actuator_delay=act.integer("delay", _DIGITAL.actuator_delay, lo=0) or 0,
+        nonrepetitive=dist.number("nonrepetitive", _DIGITAL.nonrepetitive, lo=0.0) or 0.0,
+        check_stability=ctl.boolean("check_stability", _DIGITAL.check_stability),
+    )
     return {
-        "mode": ctl.string("mode", "ideal", choices=("ideal", "digital")),
-        "period": period,
-        "substeps": sim.integer("substeps", _DIGITAL.substeps, lo=1),
-        "noise_q": sen.number("noise_q", _DIGITAL.noise_q, lo=0.0),
-        "noise_v": sen.number("noise_v", _DIGITAL.noise_v, lo=0.0),
-        "encoder_counts": sen.integer("encoder_counts", _DIGITAL.encoder_counts, lo=0),
-        "sensor_delay": sen.integer("delay", _DIGITAL.sensor_delay, lo=0),
-        "acceleration": sen.string("acceleration", _DIGITAL.acceleration, choices=ACCELERATION_ESTIMATES),
-        "cutoff": cutoff,
+        "mode": ctl.string("mode", MODES[0], choices=MODES),
+        "digital_settings": digital,
         "torque_limit": limit,
-        "actuator_delay": act.integer("delay", _DIGITAL.actuator_delay, lo=0),
-        "payload": plant.number("payload", 0.0, lo=0.0),
-        "mass_scale": plant.number("mass_scale", 1.0, lo=0.0, lo_open=True),
-        "nonrepetitive": dist.number("nonrepetitive", _DIGITAL.nonrepetitive, lo=0.0),
-        "check_stability": ctl.boolean("check_stability", _DIGITAL.check_stability),
+        "plant": _parse_plant(plant, source_file),
     }
+
+
+def _parse_plant(plant: _Section, source_file: str | None) -> PlantSettings:
+    """[plant]: which engine and how the plant differs from the controller's model."""
+    per_joint = {k: plant.floats(k) for k in ("friction", "damping", "armature")}
+    for key, values in per_joint.items():
+        if values is not None and min(values) < 0:
+            raise ConfigError(f"plant.{key} must be >= 0 (one number, or one per joint), got {plant.table[key]!r}")
+    try:
+        return PlantSettings(
+            engine=plant.string("engine", _PLANT.engine, choices=PLANT_ENGINES) or _PLANT.engine,
+            payload=plant.number("payload", _PLANT.payload, lo=0.0) or 0.0,
+            mass_scale=plant.number("mass_scale", _PLANT.mass_scale, lo=0.0, lo_open=True) or _PLANT.mass_scale,
+            **{k: (v[0] if len(v) == 1 else v) for k, v in per_joint.items() if v is not None},
+            model=_relative_to(plant.string("model", None), source_file),
+            integrator=plant.string("integrator", _PLANT.integrator, choices=MUJOCO_INTEGRATORS) or _PLANT.integrator,
+        )
+    except PdtilcError as err:
+        raise ConfigError(f"[plant]: {err}") from err
 
 
 def _check_consistency(c: ExperimentConfig) -> None:
@@ -414,7 +445,7 @@ def _check_consistency(c: ExperimentConfig) -> None:
     steps = c.duration / c.dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         raise ConfigError(f"run.duration = {c.duration!r} s must be a whole number of run.dt = {c.dt!r} s steps")
-    periods = c.duration / c.period
+    periods = c.duration / c.step
     if c.mode == "digital" and abs(periods - round(periods)) > 1e-9 * max(1.0, periods):
         raise ConfigError(
             f"run.duration = {c.duration!r} s must be a whole number of controller.period = {c.period!r} s"

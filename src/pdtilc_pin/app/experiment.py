@@ -3,20 +3,20 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..disturbance import SinusoidDisturbance, paper_disturbance
-from ..exceptions import ConfigError, PdtilcError, ShapeError
+from ..exceptions import ConfigError, ParameterError, ShapeError
 from ..laws import LawContext, LearningLaw, law_from_params
 from ..learning import ProgressPrinter, default_initial_states, paper_initial_states, run_ilc
 from ..references import SinusoidReference, check_reference_limits, reference_class, sample_reference
 from ..results import ILCResult
 from ..robot import Robot, degenerate_limits, load_robot
-from ..sim import DigitalSettings, plant_robot
+from ..sim import DigitalSettings, Plant
 from ..surface import PredefinedTimeSurface
 from ..trial import TimeGrid
 from .config import ExperimentConfig
@@ -41,7 +41,7 @@ class Experiment:
     disturbance: Callable[..., object] | None
     notes: list[str] = field(default_factory=list)
     digital: DigitalSettings | None = None
-    plant: Robot | None = None
+    plant: Plant | None = None
 
 
 def _per_joint(values: tuple[float, ...] | None, n: int, key: str) -> np.ndarray | None:
@@ -104,7 +104,7 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         )
 
     ctx = LawContext(
-        robot, _visited_configurations(reference, x0, c.duration), dt=c.period if c.mode == "digital" else c.dt
+        robot, _visited_configurations(reference, x0, c.duration), dt=c.step
     )
     law = law_from_params(c.law_type, c.law_params, ctx, path=c.law_path)
     if law.n != n:
@@ -129,8 +129,8 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
     return Experiment(c, robot, reference, surface, law, x0, disturbance, notes, digital, plant)
 
 
-def _digital_setup(c: ExperimentConfig, robot: Robot, notes: list[str]) -> tuple[DigitalSettings | None, Robot | None]:
-    """The digital mode's settings and plant (None, None in ideal mode)."""
+def _digital_setup(c: ExperimentConfig, robot: Robot, notes: list[str]) -> tuple[DigitalSettings | None, Plant | None]:
+    """The digital settings (its typed section, with the run's seed) and the plant; (None, None) in ideal mode."""
     if c.mode != "digital":
         return None, None
     n = robot.nv
@@ -144,29 +144,23 @@ def _digital_setup(c: ExperimentConfig, robot: Robot, notes: list[str]) -> tuple
         assert values is not None
         limit = tuple(float(x) for x in values)
     try:
-        digital = DigitalSettings(
-            period=c.period,
-            substeps=c.substeps,
-            noise_q=c.noise_q,
-            noise_v=c.noise_v,
-            encoder_counts=c.encoder_counts,
-            sensor_delay=c.sensor_delay,
-            acceleration=c.acceleration,
-            cutoff=c.cutoff,
-            torque_limit=limit,
-            actuator_delay=c.actuator_delay,
-            nonrepetitive=c.nonrepetitive,
-            seed=c.seed,
-            check_stability=c.check_stability,
-        )
-        plant = plant_robot(robot, payload=c.payload, mass_scale=c.mass_scale)
-    except PdtilcError as err:
-        raise ConfigError(str(err)) from err
+        digital = replace(c.digital_settings, torque_limit=limit, seed=c.seed)
+        plant = c.plant.build(robot)
+    except ParameterError as err:
+        raise ConfigError(f"[plant]: {err}") from err
+    s = c.digital_settings
+    what = "plant RK4 steps" if c.plant.engine == "pinocchio" else f"MuJoCo {c.plant.integrator} steps"
     notes.append(
-        f"digital mode: Tc = {c.period:g} s, {c.substeps} plant RK4 steps per period, torque limit "
+        f"digital mode: Tc = {s.period:g} s, {s.substeps} {what} per period, torque limit "
         f"{'none' if limit is None else [round(x, 4) for x in limit]} N·m, plant mass {plant.total_mass:.4g} kg "
         f"(model {robot.total_mass:.4g} kg)"
     )
+    if c.plant.engine != "pinocchio":
+        p = c.plant
+        notes.append(
+            f"plant: {plant.name}, friction {p.friction} N·m, damping {p.damping} N·m·s/rad, armature {p.armature} "
+            "kg·m² (the controller's model has none)"
+        )
     return digital, plant
 
 
@@ -174,12 +168,10 @@ def _build_reference(c: ExperimentConfig, robot: Robot, notes: list[str]) -> Any
     """The ``[reference]`` of its ``type`` (the registry's ``from_params``), noting what was derived."""
     if c.reference_type == "sinusoid":
         keys = ("amplitude", "omega", "phase", "offset")
-        params: dict[str, Any] = {k: list(getattr(c, k)) for k in keys if getattr(c, k) is not None}
-        params.update(preset=c.reference_preset, amplitude_fraction=c.amplitude_fraction)
-        params.update(speed_fraction=c.speed_fraction)
+        params = c.reference_params
         reference = SinusoidReference.from_params(params, robot=robot)
         derived = [k for k in keys if k not in params]
-        if derived and c.reference_preset != "paper":
+        if derived and params["preset"] != "paper":
             notes.append(f"reference: {', '.join(derived)} derived from the joint limits: {reference.to_dict()}")
         return reference
     reference = reference_class(c.reference_type).from_params(c.reference_params, robot=robot, base_dir=c.base_dir())
