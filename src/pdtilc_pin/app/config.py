@@ -49,7 +49,7 @@ _SURFACE: dict[str, Any] = {f.name: f.default for f in fields(PredefinedTimeSurf
 
 _SECTION_FIELDS = {
     "digital_settings": tuple(f.name for f in fields(DigitalSettings) if f.name not in ("seed", "torque_limit")),
-    "plant": tuple(f.name for f in fields(PlantSettings)),
+    "plant": tuple(f.name for f in fields(PlantSettings) if f.name != "engine"),  # run.engine is another key
 }
 """The typed sections' fields, readable (and overridable) under their own names: ``config.period``."""
 

@@ -9,7 +9,10 @@ Scenarios, each a change of the experiment's config (the "+" ones on top of "dig
 - ``+ saturation 80 %``: torque limit at 80 % of the peak inverse-dynamics torque along q_d;
 - ``+ 20 % payload``: a point mass of 20 % of the robot's mass at the end effector;
 - ``+ non-repetitive d``: a random sinusoid per joint, new every trial, of 5 % of the mean peak
-  inverse-dynamics torque.
+  inverse-dynamics torque;
+- ``MuJoCo plant``, ``MuJoCo + friction 1 N·m + damping 0.5``: the digital mode on MuJoCo's model of the
+  same URDF, without and with Coulomb friction 1 N·m and damping 0.5 N·m·s/rad per joint
+  (``[plant] engine = "mujoco"``, needs the ``mujoco`` extra).
 
 Per cell: converged (every joint's mean |e| after Ts below ``tol`` at the last trial, no
 divergence), the final error (max over joints of the last trial's mean |e| after Ts), the first
@@ -29,6 +32,7 @@ import numpy as np
 
 from ..exceptions import DivergenceError
 from ..laws import LAWS
+from ..sim import PlantSettings
 from .config import ExperimentConfig
 from .experiment import build_experiment, run_experiment
 
@@ -65,6 +69,11 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario("+ 20 % payload", lambda peak, mass: {**_noisy()(peak, mass), "payload": 0.2 * mass}),
     Scenario(
         "+ non-repetitive d", lambda peak, mass: {**_noisy()(peak, mass), "nonrepetitive": 0.05 * float(peak.mean())}
+    ),
+    Scenario("MuJoCo plant", lambda peak, mass: {"mode": "digital", "plant": PlantSettings(engine="mujoco")}),
+    Scenario(
+        "MuJoCo + friction 1 N·m + damping 0.5",
+        lambda peak, mass: {"mode": "digital", "plant": PlantSettings(engine="mujoco", friction=1.0, damping=0.5)},
     ),
 )
 
