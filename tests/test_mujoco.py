@@ -239,3 +239,23 @@ def test_plant_settings_check_themselves():
     with pytest.raises(ParameterError, match="engine must be one of"):
         PlantSettings(engine="ode")
     assert PlantSettings().changes_model is False and PlantSettings(payload=1.0).changes_model is True
+
+
+@pytest.mark.mujoco
+def test_a_users_mjcf_is_matched_to_the_urdf_by_joint_name(ur5, tmp_path):
+    mujoco = _mujoco()
+    from pdtilc_pin.sim.mujoco_plant import mujoco_model_from_urdf
+
+    mjcf = tmp_path / "ur5.xml"
+    mujoco.mj_saveLastXML(str(mjcf), mujoco_model_from_urdf(ur5))  # an MJCF of the same arm
+    plant = _mj_plant(ur5, model=str(mjcf), payload=0.5)
+    q, v = np.linspace(-1.0, 1.0, 6), np.linspace(0.5, -0.5, 6)
+    m_mj, h_mj = plant.dynamics(q, v)
+    m_pin, h_pin = _pin_dynamics(plant_robot(ur5, payload=0.5), q, v)
+    # The saved MJCF writes its numbers with 6 significant digits: agreement to that.
+    np.testing.assert_allclose(m_mj, m_pin, rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(h_mj, h_pin, rtol=1e-4, atol=1e-5)
+    renamed = mjcf.read_text().replace('name="elbow_joint"', 'name="elbow"')
+    (tmp_path / "renamed.xml").write_text(renamed)
+    with pytest.raises(p.UnknownJointError, match="no joint 'elbow_joint'.*'elbow'"):
+        _mj_plant(ur5, model=str(tmp_path / "renamed.xml"))
