@@ -42,7 +42,7 @@ from .laws.base import eigenvalues_minv_times
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
-from .trial import TimeGrid, Trial
+from .trial import SIGNALS, TimeGrid, Trial
 
 __all__ = ["ACCELERATION_ESTIMATES", "DEFAULT_CUTOFF_HZ", "Controller"]
 
@@ -128,8 +128,7 @@ class Controller:
     # -- one trial ------------------------------------------------------------------
     def start_trial(self) -> None:
         """Begin a trial with the current memory m_k; the next :meth:`step` is at t = 0."""
-        names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-        self._log = {name: np.zeros((self.samples, self.n)) for name in names}
+        self._log = {name: np.zeros((self.samples, self.n)) for name in SIGNALS}
         self._log["mass"] = np.zeros((self.samples, self.n, self.n))
         self._i = 0
         self._s0 = np.zeros(self.n)

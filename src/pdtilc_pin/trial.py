@@ -11,10 +11,13 @@ import numpy as np
 
 from .exceptions import ParameterError
 
-__all__ = ["DEFAULT_DIVERGENCE_BOUND", "TimeGrid", "Trial"]
+__all__ = ["DEFAULT_DIVERGENCE_BOUND", "SIGNALS", "TimeGrid", "Trial"]
 
 DEFAULT_DIVERGENCE_BOUND = 1.0e4
 """A trial diverges when some |q| [rad] or |q̇| [rad/s] exceeds this, or turns non-finite."""
+
+SIGNALS = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
+"""The per-sample signals every engine records (samples × n each): q, q̇, q̈, u, e, ė, S, Ṡ."""
 
 
 @dataclass(frozen=True)

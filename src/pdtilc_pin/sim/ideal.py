@@ -25,7 +25,7 @@ from ..disturbance import check_state_disturbance
 from ..laws import LearningLaw, Signals
 from ..robot import Robot
 from ..surface import PredefinedTimeSurface
-from ..trial import TimeGrid
+from ..trial import SIGNALS, TimeGrid
 from .errors import _divergence, _singular
 
 
@@ -99,7 +99,7 @@ def _run_python(
             qdd = np.linalg.solve(m - K, u0 + dist - h)
         return qdd, u0 + K @ qdd, e, ed, s, rest + qdd, m
 
-    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
+    names = SIGNALS
     out: dict[str, np.ndarray] = {name: np.zeros((steps + 1, n)) for name in names}
     mass = np.zeros((steps + 1, n, n))
     q, v = x0[:n].copy(), x0[n:].copy()
