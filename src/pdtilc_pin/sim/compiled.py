@@ -10,14 +10,14 @@ import numpy as np
 
 from .. import kernel
 from ..controller import Controller, _rho_along
-from ..exceptions import DivergenceError, ShapeError
+from ..exceptions import ShapeError
 from ..laws import FeedbackForm, LearningLaw
 from ..laws.base import inverse_sqrt
 from ..robot import Robot
 from ..surface import PredefinedTimeSurface
 from ..trial import TimeGrid, Trial
 from .digital import DigitalSettings, TrialNoise, _diverged, stage_disturbance
-from .errors import _divergence, _singular
+from .errors import _divergence, status_error
 from .ideal import _StageInputs
 
 
@@ -51,14 +51,10 @@ def _run_compiled(
         bound=bound,
         rho_root=None if rho_matrix is None else inverse_sqrt(rho_matrix),
     )
-    if status == 1:
-        i = int(round(fail_time / grid.dt))
-        raise _divergence(trial_index, fail_time, out["q"][i], out["v"][i], bound)
-    if status == 2:
-        raise _singular(trial_index, fail_time, "")
     if status != 0:
-        raise DivergenceError(
-            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
+        i = int(round(fail_time / grid.dt))
+        raise status_error(
+            status, trial_index, fail_time, lambda: _divergence(trial_index, fail_time, out["q"][i], out["v"][i], bound)
         )
     return dict(out)
 
@@ -127,18 +123,13 @@ def run_digital_trial_compiled(
     )
     if record is not None:
         record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
-    if status == 1:
-        i = int(round(fail_time / tc))
-        raise _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound)
-    if status == 3:
-        raise DivergenceError(
-            f"trial {trial_index}: the controller's torque turned non-finite at t = {fail_time:.6g} s",
-            trial=trial_index,
-            time=float(fail_time),
-        )
     if status != 0:
-        raise DivergenceError(
-            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
+        i = int(round(fail_time / tc))
+        raise status_error(
+            status,
+            trial_index,
+            fail_time,
+            lambda: _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound),
         )
     names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
     rho = _rho_along(controller.law, out["mass"])
