@@ -259,3 +259,18 @@ def test_a_users_mjcf_is_matched_to_the_urdf_by_joint_name(ur5, tmp_path):
     (tmp_path / "renamed.xml").write_text(renamed)
     with pytest.raises(p.UnknownJointError, match="no joint 'elbow_joint'.*'elbow'"):
         _mj_plant(ur5, model=str(tmp_path / "renamed.xml"))
+
+
+def test_docs_quote_the_measured_agreement():
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    data = json.loads((root / "docs" / "mujoco" / "agreement.json").read_text(encoding="utf-8"))
+    text = (root / "docs" / "mujoco.md").read_text(encoding="utf-8")
+    for figures in data["dynamics"].values():
+        assert f"{figures['max_abs_dM']:.1e}" in text and f"{figures['max_abs_dh']:.1e}" in text
+    for per_law in data["trials_two_link_2s"].values():
+        rows = [v for v in per_law.values() if isinstance(v, dict)]
+        assert f"{max(r['max_abs_dq'] for r in rows):.1e}" in text
+        assert f"{max(r['max_abs_du'] for r in rows):.1e}" in text
