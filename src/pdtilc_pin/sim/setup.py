@@ -33,7 +33,7 @@ def trial_step(dt: float, digital: DigitalSettings | None) -> float:
 
     The one place where "which step applies" is decided (the run, the batch and the config use it).
     """
-    return float(digital.period) if digital is not None else float(dt)
+    return digital.period if digital is not None else dt  # unconverted: callers check it (as_real)
 
 
 def _per_joint(value: float | tuple[float, ...], n: int, what: str, unit: str) -> np.ndarray:
