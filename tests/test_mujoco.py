@@ -274,3 +274,17 @@ def test_docs_quote_the_measured_agreement():
         rows = [v for v in per_law.values() if isinstance(v, dict)]
         assert f"{max(r['max_abs_dq'] for r in rows):.1e}" in text
         assert f"{max(r['max_abs_du'] for r in rows):.1e}" in text
+
+
+@pytest.mark.mujoco
+def test_a_sweep_takes_the_plant_as_an_axis():
+    _mujoco()
+    from pdtilc_pin.app.sweep import parse_sweep
+    from pdtilc_pin.app.sweep_run import _task, execute_run
+
+    doc = {"base": _doc(), "seeds": 1, "axes": {"plant.engine": ["pinocchio", "mujoco"], "plant.payload": [0.2]}}
+    spec = parse_sweep(doc)
+    assert sorted(r.params["plant.engine"] for r in spec.runs) == ["mujoco", "pinocchio"]
+    records = {r.params["plant.engine"]: execute_run(_task(spec, r)) for r in spec.runs}
+    assert {k: v.status for k, v in records.items()} == {"mujoco": "ok", "pinocchio": "ok"}
+    assert records["mujoco"].key != records["pinocchio"].key
