@@ -10,7 +10,7 @@ MAX_GAIN = 1.0e12
 """The largest magnitude of a gain entry (SI units: N·m/rad, N·m·s/rad, N·m·s²/rad, …).
 
 What a float64 trial can carry: a trial's states stay within the divergence bound (1e4 rad,
-rad/s; ``pdtilc_pin.simulate.DEFAULT_DIVERGENCE_BOUND``), so each feedback term stays below
+rad/s; ``pdtilc_pin.trial.DEFAULT_DIVERGENCE_BOUND``), so each feedback term stays below
 1e12 · 1e4 = 1e16 N·m per joint, the torque sums a trial and its metrics form (over up to 1e9
 samples) below 1e25, far from float64's 1.8e308, and float64 still resolves such a torque to
 ε · 1e16 ≈ 2 N·m. With H2 = 1e300 the torques print 300 digits, their sums overflow, and

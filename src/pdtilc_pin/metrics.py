@@ -1,6 +1,6 @@
 """Per-trial figures: the paper's mean absolute error after Ts, settling, torque, its smoothness, ρ.
 
-All are computed from a :class:`~pdtilc_pin.simulate.Trial` on its sample grid.
+All are computed from a :class:`~pdtilc_pin.trial.Trial` on its sample grid.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 
 from .exceptions import ResultFormatError
-from .simulate import Trial
 from .surface import PredefinedTimeSurface
+from .trial import Trial
 
 __all__ = ["DEFAULT_SETTLE_TOL", "DEFAULT_TRANSIENT_S", "TrialMetrics", "torque_steps", "trial_metrics"]
 

@@ -5,13 +5,14 @@ Every control period Tc, at t_i = i·Tc::
     q_m(t_i) = quant(q(t_(i−ds))) + n_q,   q̇_m(t_i) = q̇(t_(i−ds)) + n_v      (sensors, delay ds samples)
     u_i      = controller.step(t_i, q_m, q̇_m)                                  (saturated)
     τ(t)     = sat(u_(i−da)) on [t_i, t_(i+1))                                 (ZOH, actuator delay da)
-    M_p(q)·q̈ + h_p(q, q̇) = τ + d(t) + d_nr,k(t)                               (the plant, RK4 substeps)
+    M_p(q)·q̈ + h_p(q, q̇) + f_p(q̇) = τ + d(t) + d_nr,k(t)                     (the plant, substeps per period)
 
 quant rounds to the encoder's 2π/counts [rad]; n_q, n_v are white Gaussian; d_nr,k is a random
-sinusoid per joint, new every trial. The plant (M_p, h_p) may differ from the controller's model
-(:func:`plant_robot`: payload at the last link, mass scale). Every random number is drawn up front
-from ``default_rng([seed, k])`` (:func:`draw_trial_noise`), so a run is reproducible and any engine
-sees the same samples. The returned :class:`~pdtilc_pin.simulate.Trial` is what the controller saw.
+sinusoid per joint, new every trial. The plant (M_p, h_p, f_p) may differ from the controller's model
+(:mod:`~pdtilc_pin.sim.plant`: payload at the last link, mass scale; MuJoCo with friction f_p).
+Every random number is drawn up front from ``default_rng([seed, k])`` (:func:`draw_trial_noise`),
+so a run is reproducible and any engine sees the same samples. The returned
+:class:`~pdtilc_pin.trial.Trial` is what the controller saw.
 """
 
 from __future__ import annotations
@@ -20,20 +21,19 @@ import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
-from . import kernel
-from .controller import DEFAULT_CUTOFF_HZ, Controller
-from .disturbance import depends_on_state, sample_disturbance
-from .exceptions import DivergenceError, ParameterError, ShapeError
-from .laws import LearningLaw
-from .robot import Robot
+from ..controller import DEFAULT_CUTOFF_HZ, Controller
+from ..disturbance import depends_on_state, sample_disturbance
+from ..exceptions import DivergenceError, ParameterError, ShapeError
+from ..laws import LearningLaw
+from ..robot import Robot
+from .plant import Plant, as_plant
 
 if TYPE_CHECKING:
-    from .simulate import Trial
+    from ..trial import Trial
 
 __all__ = [
     "DEFAULT_SUBSTEPS",
@@ -41,7 +41,6 @@ __all__ = [
     "TrialNoise",
     "digital_instability",
     "draw_trial_noise",
-    "plant_robot",
     "run_digital_trial",
 ]
 
@@ -149,29 +148,6 @@ def draw_trial_noise(settings: DigitalSettings, samples: int, n: int, trial_inde
     return TrialNoise(nq, nv, amp, omega, phase)
 
 
-def plant_robot(robot: Robot, *, payload: float = 0.0, mass_scale: float = 1.0) -> Robot:
-    """A copy of ``robot`` whose links weigh ``mass_scale`` times more, with a point ``payload`` [kg].
-
-    Every link's mass and rotational inertia scale by ``mass_scale`` (centres of mass unchanged);
-    the payload is a point mass at the end-effector frame, added to the inertia of its joint.
-    """
-    if not (math.isfinite(payload) and payload >= 0):
-        raise ParameterError(f"plant payload must be >= 0 [kg], got {payload!r}")
-    if not (math.isfinite(mass_scale) and mass_scale > 0):
-        raise ParameterError(f"plant mass_scale must be > 0, got {mass_scale!r}")
-    if payload == 0.0 and mass_scale == 1.0:
-        return robot
-    model = robot.model.copy()
-    for j in range(1, model.njoints):
-        old = model.inertias[j]
-        model.inertias[j] = pin.Inertia(old.mass * mass_scale, old.lever.copy(), old.inertia * mass_scale)
-    if payload > 0.0:
-        frame = model.frames[robot.frame_id(robot.end_effector_frame())]
-        point = pin.Inertia(payload, frame.placement.translation.copy(), np.zeros((3, 3)))
-        model.inertias[frame.parentJoint] = model.inertias[frame.parentJoint] + point
-    return dataclasses.replace(robot, model=model, data=model.createData(), name=f"{robot.name} (plant)")
-
-
 def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: float) -> str:
     """Why a law that feeds back q̈ with gain K cannot run sampled: empty when every |μ(M⁻¹·K)| < 1.
 
@@ -200,7 +176,7 @@ def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: f
 
 
 def run_digital_trial(
-    plant: Robot,
+    plant: Robot | Plant,
     controller: Controller,
     x0: np.ndarray,
     settings: DigitalSettings,
@@ -213,12 +189,14 @@ def run_digital_trial(
 ) -> Trial:
     """One sampled-data trial: the controller (memory as it holds it) against ``plant`` from x0 (numpy engine).
 
+    ``plant``: a :class:`~pdtilc_pin.sim.plant.Plant`, or a Robot (its Pinocchio model, RK4 substeps).
+
     ``record``, when given, receives the plant's true ``q``, ``v`` at the control instants and the
     ``torque`` τ it received over each period (the last row: zeros), samples × n.
     """
+    plant = as_plant(plant)
     n, steps, tc = plant.nv, controller.grid.steps, controller.period
     sub = settings.substeps
-    h = tc / sub
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (2 * n,):
         raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
@@ -234,7 +212,7 @@ def run_digital_trial(
     applied = np.zeros((steps + 1, n))
     if record is not None:
         record.update(q=true_q, v=true_v, torque=applied)
-    model, data = plant.model, plant.model.createData()
+    advance = plant.start_trial(tc, sub)
     q, v = x0[:n].copy(), x0[n:].copy()
     controller.start_trial()
     for i in range(steps + 1):
@@ -248,17 +226,7 @@ def run_digital_trial(
         tau = np.clip(commands[i - da], -limit, limit) if i >= da else np.zeros(n)
         applied[i] = tau
         base = 2 * i * sub
-        for s in range(sub):
-            k = base + 2 * s
-            a1 = pin.aba(model, data, q, v, tau + d[k])
-            v2 = v + 0.5 * h * a1
-            a2 = pin.aba(model, data, q + 0.5 * h * v, v2, tau + d[k + 1])
-            v3 = v + 0.5 * h * a2
-            a3 = pin.aba(model, data, q + 0.5 * h * v2, v3, tau + d[k + 1])
-            v4 = v + h * a3
-            a4 = pin.aba(model, data, q + h * v3, v4, tau + d[k + 2])
-            q = q + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
-            v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        q, v = advance(q, v, tau, d[base : base + 2 * sub + 1])
         if (
             not (np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
             or max(np.abs(q).max(), np.abs(v).max()) > divergence_bound
@@ -301,87 +269,3 @@ def _diverged(
         trial=trial_index,
         time=float(t_fail),
     )
-
-
-def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot) -> str:
-    """The empty string when the compiled kernel can run this digital trial, else why not."""
-    if lib is None:
-        return kernel.kernel_status()
-    if not hasattr(lib.Kernel, "run_digital"):
-        return "the compiled kernel predates the digital mode (rebuild it)"
-    if law.form() is None:
-        return f"the law {type(law).__qualname__} has no generic feedback form"
-    if not (kernel.supports_model(robot.model) and kernel.supports_model(plant.model)):
-        return "the model has a joint type the kernel does not know"
-    return ""
-
-
-def run_digital_trial_compiled(
-    lib: Any,
-    plant: Robot,
-    controller: Controller,
-    x0: np.ndarray,
-    settings: DigitalSettings,
-    noise: TrialNoise,
-    *,
-    disturbance: Callable[..., object] | None = None,
-    divergence_bound: float = 1.0e4,
-    trial_index: int = 1,
-    record: dict[str, np.ndarray] | None = None,
-) -> Trial:
-    """:func:`run_digital_trial` in the compiled kernel: the same trial, the controller's step in C++."""
-    from .simulate import Trial, _rho_along
-
-    n, steps, tc = plant.nv, controller.grid.steps, controller.period
-    form = controller.law.form()
-    assert form is not None
-    x0 = np.ascontiguousarray(x0, dtype=float)
-    if x0.shape != (2 * n,):
-        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
-    sf = controller.surface
-    k = kernel.build_kernel(lib, controller.robot.model)
-    arrays = kernel.model_arrays(plant.model)
-    arrays.pop("njoints")
-    k.set_plant(**arrays)
-    status, fail_time, out = k.run_digital(
-        controller._qd,
-        controller._vd,
-        controller._ad,
-        controller._decay,
-        np.ascontiguousarray(controller.memory, dtype=float),
-        stage_disturbance(settings, noise, disturbance, steps, tc, n),
-        noise.q,
-        noise.v,
-        **form.matrices(),
-        model_term=form.model,
-        surface=(sf.c, sf.a, sf.b, sf.lam, sf.alpha, sf.eps),
-        x0=x0,
-        steps=steps,
-        dt=tc,
-        substeps=settings.substeps,
-        sensor_delay=settings.sensor_delay,
-        actuator_delay=settings.actuator_delay,
-        encoder_step=2.0 * math.pi / settings.encoder_counts if settings.encoder_counts else 0.0,
-        filtered=controller.acceleration == "filtered",
-        beta=controller._beta,
-        limit=controller.torque_limit,
-        bound=divergence_bound,
-    )
-    if record is not None:
-        record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
-    if status == 1:
-        i = int(round(fail_time / tc))
-        raise _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound)
-    if status == 3:
-        raise DivergenceError(
-            f"trial {trial_index}: the controller's torque turned non-finite at t = {fail_time:.6g} s",
-            trial=trial_index,
-            time=float(fail_time),
-        )
-    if status != 0:
-        raise DivergenceError(
-            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
-        )
-    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    rho = _rho_along(controller.law, out["mass"])
-    return Trial(t=controller.grid.times, rho=rho, x0=x0.copy(), s0=np.array(out["s0"]), **{m: out[m] for m in names})
