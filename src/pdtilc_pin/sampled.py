@@ -172,12 +172,20 @@ def plant_robot(robot: Robot, *, payload: float = 0.0, mass_scale: float = 1.0) 
     return dataclasses.replace(robot, model=model, data=model.createData(), name=f"{robot.name} (plant)")
 
 
-def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: float) -> str:
+def digital_instability(
+    law: LearningLaw, robot: Robot, q: np.ndarray, period: float, settings: DigitalSettings | None = None
+) -> str:
     """Why a law that feeds back q̈ with gain K cannot run sampled: empty when every |μ(M⁻¹·K)| < 1.
 
     With q̈ known one period late, M·q̈(t) = K·q̈(t − Tc) + … is a neutral-type delay system with
     roots Re s = ln|μ|/Tc, μ an eigenvalue of M⁻¹·K: unstable for |μ| > 1, whatever the sign of K.
+    A law with its own exact condition (``law.digital_condition``) is checked by it instead.
     """
+    s = settings or DigitalSettings(period=period)
+    delay = s.sensor_delay + s.actuator_delay
+    own = law.digital_condition(robot.mass_matrix(q), period, delay=delay, acceleration=s.acceleration, cutoff=s.cutoff)
+    if own is not None:
+        return own
     K = np.asarray(law.acceleration_gain, dtype=float)
     if not np.any(K):
         return ""

@@ -235,7 +235,7 @@ def _run_digital(
     if plant is not None and plant.nv != robot.nv:
         raise ShapeError(f"the plant has {plant.nv} joints; the controller's model has {robot.nv}")
     plant = plant if plant is not None else robot
-    why = digital_instability(law, robot, x0[: robot.nv], digital.period) if digital.check_stability else ""
+    why = digital_instability(law, robot, x0[: robot.nv], digital.period, digital) if digital.check_stability else ""
     if why:
         raise DivergenceError(
             f"trial {trial_index} cannot run in digital mode (checked before the trial, at its initial state){why} "

@@ -104,8 +104,14 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             seed=c.seed,
         )
 
+    digital_mode = c.mode == "digital"
     ctx = LawContext(
-        robot, _visited_configurations(reference, x0, c.duration), dt=c.period if c.mode == "digital" else c.dt
+        robot,
+        _visited_configurations(reference, x0, c.duration),
+        dt=c.period if digital_mode else c.dt,
+        delay=c.sensor_delay + c.actuator_delay if digital_mode else 0,
+        acceleration=c.acceleration if digital_mode else "difference",
+        cutoff=c.cutoff,
     )
     law = law_from_params(c.law_type, c.law_params, ctx, path=c.law_path)
     if law.n != n:

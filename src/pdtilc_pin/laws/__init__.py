@@ -1,7 +1,8 @@
 """Learning laws: one module per law, one registry (name → class) read by config, CLI, reports, tests.
 
-Shipped: ``paper`` (:class:`PDTypeILC`), ``arimoto`` (:class:`ArimotoILC`), ``pd``
-(:class:`PDFeedback`), ``computed_torque`` (:class:`ComputedTorque`). A user's law joins the
+Shipped: ``paper`` (:class:`PDTypeILC`), ``paper_consistent`` (:class:`SignConsistentPDILC`),
+``arimoto`` (:class:`ArimotoILC`), ``pd`` (:class:`PDFeedback`),
+``computed_torque`` (:class:`ComputedTorque`), ``realisable`` and the fair baselines. A user's law joins the
 registry with :func:`register_law`.
 """
 
@@ -12,14 +13,16 @@ from typing import Any, TypeVar
 
 from ..exceptions import ConfigError
 from .arimoto import ArimotoILC
-from .base import FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
+from .base import MODEL_USES, FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
 from .computed_torque import ComputedTorque
 from .paper import PDTypeILC
+from .paper_consistent import SignConsistentPDILC
 from .pd import PDFeedback
 from .realisable import RealisablePTILC
 
 __all__ = [
     "LAWS",
+    "MODEL_USES",
     "ArimotoILC",
     "ComputedTorque",
     "FeedbackForm",
@@ -29,6 +32,7 @@ __all__ = [
     "PDTypeILC",
     "QFilter",
     "RealisablePTILC",
+    "SignConsistentPDILC",
     "Signals",
     "gain_matrix",
     "get_law",
@@ -37,7 +41,7 @@ __all__ = [
 ]
 
 LAWS: dict[str, type[LearningLaw]] = {
-    cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC)
+    cls.name: cls for cls in (PDTypeILC, SignConsistentPDILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC)
 }
 """The registry: ``[law] type`` → law class."""
 

@@ -41,6 +41,7 @@ if TYPE_CHECKING:
     from ..simulate import Trial
 
 __all__ = [
+    "MODEL_USES",
     "FeedbackForm",
     "LawContext",
     "LearningLaw",
@@ -52,6 +53,11 @@ __all__ = [
     "gain_matrix",
     "inverse_sqrt",
 ]
+
+
+MODEL_USES = ("none", "update", "feedforward")
+"""How a law uses the controller's model M̂, ĥ (:attr:`LearningLaw.model_use`): not at all, only in the
+learning update between trials, or inside the trial as a feedforward (inverse dynamics in the loop)."""
 
 
 def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None = None) -> np.ndarray:
@@ -238,7 +244,12 @@ class LawContext:
 
     Attributes:
         robot: the (nominal) robot; configurations: joint configurations the run visits
-            (rows of q), over which model-based defaults are sized; dt: sample step [s].
+            (rows of q), over which model-based defaults are sized; dt: sample step [s]
+            (the control period Tc in digital mode).
+        delay: the loop's total delay d [periods] (sensor + actuator), for the sampled-loop rule.
+        acceleration, cutoff: the controller's q̈ estimate (``"difference"`` or ``"filtered"``) and
+            the filter's cutoff [Hz]; slope: the largest a = φ'_ε(e)·Tc the surface's capped φ' reaches
+            (None: the surface's step-tied cap, :data:`~pdtilc_pin.surface.DEFAULT_STEP_GAIN`).
 
     """
 
@@ -246,6 +257,10 @@ class LawContext:
     configurations: np.ndarray
     dt: float = 1e-3
     notes: list[str] = field(default_factory=list)
+    delay: int = 0
+    acceleration: str = "difference"
+    cutoff: float = 50.0
+    slope: float | None = None
 
     def masses(self) -> np.ndarray:
         """M(q) at every configuration (k × n × n)."""
@@ -279,6 +294,36 @@ class LearningLaw(ABC):
     def n(self) -> int:
         """Number of joints the law is sized for."""
         return self._n
+
+    # -- what the law is, for a fair comparison --------------------------------------
+    @property
+    def model_use(self) -> str:
+        """How the law uses the controller's model, one of :data:`MODEL_USES`.
+
+        Default: ``"feedforward"`` when the feedback form has the model bracket, else ``"none"``;
+        a law whose update uses M̂ says ``"update"``.
+        """
+        form = self.form()
+        return "feedforward" if form is not None and form.model else "none"
+
+    @property
+    def feedback_bandwidth(self) -> float | None:
+        """The in-trial feedback's designed closed-loop bandwidth [rad/s], None without in-trial feedback.
+
+        Every shipped law states it as the fastest rate of its velocity-level loop (the gain on ė,
+        or on S = ė + φ(e) − w) over the configurations it was sized on: see :mod:`.budget`.
+        """
+        return getattr(self, "_bandwidth", None)
+
+    def digital_condition(
+        self, mass: np.ndarray, period: float, *, delay: int = 0, acceleration: str = "difference", cutoff: float = 50.0
+    ) -> str | None:
+        """The law's own sampled-loop condition at M(q) [kg·m²] for period Tc [s] and delay d [periods].
+
+        None: the law has none (the generic neutral-loop check applies); "" : it holds; else the
+        reason it fails, starting with "; " (appended to the pre-trial error).
+        """
+        return None
 
     # -- inside a trial --------------------------------------------------------------
     def form(self) -> FeedbackForm | None:

@@ -23,10 +23,16 @@ contracts when
 
     ρ( I − γ·(M̂ + Ka)·(M + Ka)⁻¹ ) < 1     along the trajectory,
 
-which is |1 − γ| < 1 for an exact model (0 < γ < 2). As a digital controller with period Tc and a
-total sensor + actuator delay of d periods it also needs every eigenvalue μa of M⁻¹·Ka below 1
-(the neutral-type loop) and ``Tc·μs < 2·sin(π / (2·(2d + 1)))`` for μs the eigenvalues of
-(M + Ka)⁻¹·Ks (the sampled S-loop S_(i+1) = S_i − Tc·μs·S_(i−d)). See docs/digital.md.
+which is |1 − γ| < 1 for an exact model (0 < γ < 2), and ρ(I − γ·M̂·M⁻¹) with a payload (measured
+0.45 on the paper's arm, 0.51 on UR5 for 20 % of the arm's mass, γ = 1). As a digital controller with
+period Tc and a total sensor + actuator delay of d periods the sampled S-loop must be stable for every
+slope a = φ'·Tc the surface reaches: :func:`~.sampled_loop.s_loop_condition`, checked before trial 1;
+the default Ks comes from the shared :class:`~.budget.FeedbackBudget` (loop gain min(0.3, ½·exact
+bound)). See docs/digital.md.
+
+Tuning rule: Ks = the budget's K_v (same bandwidth as every other fair law), Ka = 0, γ = 1, Q = 5 Hz.
+Ablations: ``gamma = 0`` (learning off: computed-torque-like feedforward + PD on S only) and
+``feedforward = 0`` (model only in the update).
 """
 
 from __future__ import annotations
@@ -40,24 +46,29 @@ import pinocchio as pin
 
 from ..exceptions import ParameterError, ShapeError
 from .base import GAIN, Q_FILTER_SPECS, FeedbackForm, LawContext, LearningLaw, Params, ParamSpec, QFilter, gain_matrix
+from .budget import FeedbackBudget
+from .sampled_loop import DEFAULT_LOOP_GAIN, filter_weight, s_loop_condition
 
 if TYPE_CHECKING:
     from ..robot import Robot
     from ..simulate import Trial
 
-__all__ = ["RealisablePTILC", "sampled_loop_bound"]
+__all__ = ["DEFAULT_LOOP_GAIN", "RealisablePTILC", "sampled_loop_bound"]
 
 DEFAULT_GAMMA = 1.0
 """Default learning rate γ (ρ = |1 − γ| = 0 on an exact model)."""
-DEFAULT_LOOP_GAIN = 0.3
-"""Default Tc·max μs: below 2·sin(π/10) ≈ 0.618, the bound for 2 periods of delay."""
-DEFAULT_Q_FILTER_HZ = 10.0
-"""Default cutoff of the Q-filter [Hz]: the memory must not integrate noise."""
+DEFAULT_Q_FILTER_HZ = 5.0
+"""Default cutoff of the Q-filter [Hz]. Measured (benchmarks/drift_study.py, UR5, 20 % payload, noise 1e-4,
+40 trials): with 10 Hz the floor rose from 8.7e-5 to 1.9e-4 rad (the memory integrates noise between 5 and
+10 Hz through the mismatched loop); with 5 Hz it stays within 1.1× its best, converging as fast."""
 DEFAULT_Q_FILTER = QFilter(DEFAULT_Q_FILTER_HZ)
 
 
 def sampled_loop_bound(delay: int) -> float:
-    """The largest stable Tc·μs of S_(i+1) = S_i − Tc·μs·S_(i−d): 2·sin(π / (2·(2d + 1)))."""
+    """The largest stable Tc·μs of S_(i+1) = S_i − Tc·μs·S_(i−d): 2·sin(π / (2·(2d + 1))).
+
+    The surface's slope a = φ'·Tc → 0 limit only; the exact region is :mod:`.sampled_loop`'s.
+    """
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
         raise ParameterError(f"delay must be an integer >= 0 [periods], got {delay!r}")
     return 2.0 * math.sin(math.pi / (2.0 * (2 * delay + 1)))
@@ -70,15 +81,15 @@ class RealisablePTILC(LearningLaw):
         robot: the controller's model (M̂ in the update).
         Ks: feedback gain on S [N·m·s/rad] (symmetric positive definite, or a vector).
         Ka: feedback gain on Ṡ [N·m·s²/rad] (positive semi-definite; every eig(M⁻¹·Ka) < 1).
-        gamma: learning rate γ, 0 < γ < 2.
+        gamma: learning rate γ, 0 ≤ γ < 2 (0: learning off, the ablation).
         q_filter: the zero-phase Q-filter (default 10 Hz; None disables it).
         feedforward: add the nominal inverse dynamics M̂(q)·q̈_d + ĥ(q, q̇) at the measured state
             (default); False: model-free feedback (M̂ then only enters the update).
 
-    Config (``[law] type = "realisable"``): ``Ks`` (or ``loop_gain`` = Tc·max eig(M⁻¹·Ks), default
-    0.3, with Ks_ii ∝ 1/max_q (M⁻¹)_ii, the smallest effective inertia of joint i), ``Ka`` (default
-    0), ``gamma`` (default 1), ``feedforward`` (1 or 0, default 1), ``q_filter`` [Hz] (default 10),
-    ``q_order``.
+    Config (``[law] type = "realisable"``): ``Ks`` (or ``loop_gain`` = Tc·max eig((M + Ka)⁻¹·Ks);
+    default: the shared budget's, :class:`~.budget.FeedbackBudget`), ``Ka`` (default 0), ``gamma``
+    (default 1; 0 turns learning off), ``feedforward`` (1 or 0, default 1), ``q_filter`` [Hz]
+    (default 5), ``q_order``.
 
     """
 
@@ -88,7 +99,7 @@ class RealisablePTILC(LearningLaw):
     config_keys = {
         "Ks": GAIN,
         "Ka": GAIN,
-        "gamma": ParamSpec("number", lo=0.0, hi=2.0, doc="learning rate γ in (0, 2)"),
+        "gamma": ParamSpec("number", lo=0.0, lo_open=False, hi=2.0, doc="learning rate γ in [0, 2) (0: off)"),
         "loop_gain": ParamSpec("number", lo=0.0, hi=2.0, doc="Tc·max eig(M⁻¹·Ks)"),
         "feedforward": ParamSpec("integer", lo=0, lo_open=False, hi=1, doc="1: add M̂·q̈_d + ĥ; 0: model-free"),
         **Q_FILTER_SPECS,
@@ -108,10 +119,11 @@ class RealisablePTILC(LearningLaw):
         n = robot.nv
         self.Ks = gain_matrix(Ks, "Ks", n=n)
         self.Ka = np.zeros((n, n)) if Ka is None else gain_matrix(Ka, "Ka", definite=False, n=n)
-        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 < gamma < 2.0:
-            raise ParameterError(f"learning rate gamma must lie in (0, 2), got {gamma!r}")
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float)) or not 0.0 <= gamma < 2.0:
+            raise ParameterError(f"learning rate gamma must lie in [0, 2) (0: learning off), got {gamma!r}")
         super().__init__(n, q_filter)
         self.robot, self.gamma, self.feedforward = robot, float(gamma), bool(feedforward)
+        self._slope: float | None = None
         self._data = robot.model.createData()
         zero = np.zeros((n, n))
         self._form = FeedbackForm(
@@ -125,28 +137,51 @@ class RealisablePTILC(LearningLaw):
         p = Params(params, path, cls.config_keys)
         n = ctx.robot.nv
         Ka = p.gain("Ka", n, definite=False)
-        gamma = p.number("gamma", DEFAULT_GAMMA)
+        gamma = p.number("gamma", DEFAULT_GAMMA, lo=0.0, lo_open=False)
         if not gamma < 2.0:
-            raise ParameterError(f"{path}.gamma must lie in (0, 2), got {gamma!r}")
+            raise ParameterError(f"{path}.gamma must lie in [0, 2), got {gamma!r}")
         q_filter = p.q_filter() if p.has("q_filter") else QFilter(DEFAULT_Q_FILTER_HZ, int(params.get("q_order", 2)))
         Ks = p.gain("Ks", n)
+        budget = None
         if Ks is None:
-            loop = p.number("loop_gain", DEFAULT_LOOP_GAIN)
-            masses = ctx.masses() + (np.zeros((n, n)) if Ka is None else Ka)
-            # Per joint the smallest effective inertia 1/max (M + Ka)⁻¹_ii, then one scale so that
-            # max eig((M + Ka)⁻¹·Ks) = loop_gain / Tc over the visited configurations.
-            inverse = np.linalg.inv(masses)
-            d = 1.0 / inverse[:, np.arange(n), np.arange(n)].max(axis=0)
-            scale = np.sqrt(d)
-            mu_max = np.linalg.eigvalsh(inverse * scale[None, :, None] * scale[None, None, :]).max()
-            Ks = np.diag(d * loop / (ctx.dt * mu_max))
+            loop = p.number("loop_gain", 0.0) if p.has("loop_gain") else None
+            budget = FeedbackBudget.from_context(ctx, loop_gain=loop, Ka=Ka)
+            Ks = budget.velocity_gain()
             ctx.notes.append(
                 f"realisable law: Ks = diag({', '.join(f'{x:.4g}' for x in np.diag(Ks))}) "
-                f"(Tc·max eig(M⁻¹·Ks) = {loop:g} at Tc = {ctx.dt:g} s), γ = {gamma:g}, "
-                f"Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
+                f"(Tc·max eig((M + Ka)⁻¹·Ks) = {budget.loop_gain:.4g} at Tc = {ctx.dt:g} s, delay {ctx.delay}), "
+                f"γ = {gamma:g}, Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
             )
         feedforward = bool(params.get("feedforward", 1))
-        return cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter, feedforward=feedforward)
+        law = cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter, feedforward=feedforward)
+        law._sized(ctx, budget)
+        return law
+
+    def _sized(self, ctx: LawContext, budget: FeedbackBudget | None) -> None:
+        """Remember the bandwidth and the worst slope for the reports and the pre-trial check."""
+        self._slope = ctx.slope
+        if budget is not None:
+            self._bandwidth = budget.bandwidth
+        else:
+            masses = ctx.masses() + self.Ka
+            self._bandwidth = float(np.max(np.linalg.eigvals(np.linalg.solve(masses, self.Ks)).real))
+
+    @property
+    def model_use(self) -> str:
+        """``feedforward`` with f̂; without it ``update`` (M̂ in the update), or ``none`` when γ = 0."""
+        if self.feedforward:
+            return "feedforward"
+        return "update" if self.gamma > 0.0 else "none"
+
+    def digital_condition(
+        self, mass: np.ndarray, period: float, *, delay: int = 0, acceleration: str = "difference", cutoff: float = 50.0
+    ) -> str | None:
+        """The exact sampled S-loop condition (:func:`~.sampled_loop.s_loop_condition`) at M."""
+        from ..surface import DEFAULT_STEP_GAIN
+
+        slope = DEFAULT_STEP_GAIN if self._slope is None else self._slope
+        beta = filter_weight(acceleration, cutoff, period)
+        return s_loop_condition(mass, self.Ks, self.Ka, period, delay=delay, beta=beta, a_max=slope)
 
     def form(self) -> FeedbackForm:
         """Gs = −Ks, Gr = K = −Ka: u = m − Ks·S − Ka·(R + q̈)."""
