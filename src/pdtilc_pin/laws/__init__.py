@@ -2,7 +2,7 @@
 
 Shipped: ``paper`` (:class:`PDTypeILC`), ``paper_consistent`` (:class:`SignConsistentPDILC`),
 ``arimoto`` (:class:`ArimotoILC`), ``pd`` (:class:`PDFeedback`),
-``computed_torque`` (:class:`ComputedTorque`), ``realisable`` and the fair baselines. A user's law joins the
+``computed_torque`` (:class:`ComputedTorque`), ``realisable``, ``arimoto_inverse``, ``ct_ilc``. A user's law joins the
 registry with :func:`register_law`.
 """
 
@@ -13,8 +13,10 @@ from typing import Any, TypeVar
 
 from ..exceptions import ConfigError
 from .arimoto import ArimotoILC
+from .arimoto_inverse import ArimotoInverseILC
 from .base import MODEL_USES, FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
 from .computed_torque import ComputedTorque
+from .ct_ilc import ComputedTorqueILC
 from .paper import PDTypeILC
 from .paper_consistent import SignConsistentPDILC
 from .pd import PDFeedback
@@ -24,7 +26,9 @@ __all__ = [
     "LAWS",
     "MODEL_USES",
     "ArimotoILC",
+    "ArimotoInverseILC",
     "ComputedTorque",
+    "ComputedTorqueILC",
     "FeedbackForm",
     "LawContext",
     "LearningLaw",
@@ -41,7 +45,17 @@ __all__ = [
 ]
 
 LAWS: dict[str, type[LearningLaw]] = {
-    cls.name: cls for cls in (PDTypeILC, SignConsistentPDILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC)
+    cls.name: cls
+    for cls in (
+        PDTypeILC,
+        SignConsistentPDILC,
+        ArimotoILC,
+        ArimotoInverseILC,
+        PDFeedback,
+        ComputedTorque,
+        ComputedTorqueILC,
+        RealisablePTILC,
+    )
 }
 """The registry: ``[law] type`` → law class."""
 

@@ -12,13 +12,16 @@ states, Arimoto 1984) is ρ(I − Γd·B) < 1, B = M⁻¹(q): :meth:`ArimotoILC.
 With the feedback in the loop and the default Γp = s·Kp, Γd = s·Kd, linearise one joint
 (P = 1/(M·s²), C = Kp + Kd·s): m_{k+1} − m* = (1 − s·PC/(1 + PC))·(m_k − m*), which for
 s = 1 is 1/(1 + PC) and contracts at every frequency iff Kd² > 2·Kp·M, i.e. damping
-ζ > 1/√2 for Kp = ω²·M, Kd = 2ζω·M (the default ζ = 1 holds it); it learns fast where
-the loop gain |PC| is large (low frequencies) and not at all where it vanishes. The paper's
-trials start from random states, which this scheme does not correct for: that is the
-comparison the paper invites.
+ζ > 1/√2 for Kp = ω²·M, Kd = 2ζω·M; the budget's gains hold it wherever M < 2·D/scale (near the
+smallest effective inertia), and elsewhere only at low frequencies. It learns fast where the
+loop gain |PC| is large (low frequencies) and not at all where it vanishes.
 
-Defaults for any arm: the feedback of :mod:`.pd` and Γp = s·Kp, Γd = s·Kd with s = 1 (the
-next feedforward is this trial's applied torque: "learning from the feedback").
+Tuning rule (default): the feedback of :mod:`.pd`, i.e. the shared budget of :mod:`.budget`
+(Kd with max eig(M⁻¹·Kd) = ω_b, Kp = (ω_b/2)²·D/scale), and Γp = s·Kp, Γd = s·Kd with s = 1 (the
+next feedforward is this trial's applied torque: "learning from the feedback"). The model-inverse
+learning gain (the textbook choice) is the law ``arimoto_inverse``. With identical initial states
+every trial the errors of two runs agree to rounding: the slowness of this law is its learning
+gain, not the random initial states.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from .base import (
     QFilter,
     gain_matrix,
 )
-from .pd import pd_gains
+from .pd import pd_gains, velocity_rate
 
 if TYPE_CHECKING:
     from ..simulate import Trial
@@ -105,7 +108,9 @@ class ArimotoILC(LearningLaw):
             scale = p.number("scale", DEFAULT_SCALE)
             gamma_p, gamma_d = scale * Kp, scale * Kd
             ctx.notes.append(f"arimoto learning gains Γp = {scale:g}·Kp, Γd = {scale:g}·Kd (learning from feedback)")
-        return cls(gamma_p, gamma_d, Kp, Kd, q_filter=p.q_filter())
+        law = cls(gamma_p, gamma_d, Kp, Kd, q_filter=p.q_filter())
+        law._bandwidth = velocity_rate(ctx, Kd)
+        return law
 
     def form(self) -> FeedbackForm:
         """Gp = −Kp, Gd = −Kd on top of the memory."""

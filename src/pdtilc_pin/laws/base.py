@@ -289,6 +289,7 @@ class LearningLaw(ABC):
     def __init__(self, n: int, q_filter: QFilter | None = None) -> None:
         self._n = int(n)
         self.q_filter = q_filter
+        self._bandwidth: float | None = None
 
     @property
     def n(self) -> int:
@@ -313,7 +314,7 @@ class LearningLaw(ABC):
         Every shipped law states it as the fastest rate of its velocity-level loop (the gain on ė,
         or on S = ė + φ(e) − w) over the configurations it was sized on: see :mod:`.budget`.
         """
-        return getattr(self, "_bandwidth", None)
+        return self._bandwidth
 
     def digital_condition(
         self, mass: np.ndarray, period: float, *, delay: int = 0, acceleration: str = "difference", cutoff: float = 50.0

@@ -6,6 +6,9 @@ With a perfect model (M̂ = M, ĥ = h) and no disturbance, every joint obeys the
 ODE ë + Kd·ė + Kp·e = 0: for the default critically damped Kp = ω², Kd = 2ω,
 ``e(t) = (e0 + (ė0 + ω·e0)·t)·exp(−ω·t)`` exactly (a disturbance d adds M⁻¹·d). It is the
 strong model-based baseline: it needs the model, which ILC does not.
+
+Tuning rule (default): the shared budget of :mod:`.budget`, Kd = ω_b, Kp = (ω_b/2)² (critically
+damped at ω_b/2; the velocity loop's rate through M̂ is ω_b, as for every fair law).
 """
 
 from __future__ import annotations
@@ -23,8 +26,8 @@ class ComputedTorque(FixedGainFeedback):
         Kp: [1/s²], Kd: [1/s] (acceleration-level gains, vectors or symmetric positive
         definite n×n matrices).
 
-    Config (``[law] type = "computed_torque"``): ``Kp``, ``Kd``, or ``omega`` [rad/s]
-    (default 10) and ``zeta`` (default 1): Kp = ω², Kd = 2·ζ·ω.
+    Config (``[law] type = "computed_torque"``): ``Kp``, ``Kd``, or ``omega`` [rad/s] and ``zeta``
+    (default 1): Kp = ω², Kd = 2·ζ·ω; none of them: the shared budget (module docstring).
 
     """
 

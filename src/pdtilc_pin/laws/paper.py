@@ -2,6 +2,10 @@
 
     u_{k+1}(t) = u_k(t) + H1·S_{k+1}(t) + H2·Ṡ_{k+1}(t),      u_0 ≡ 0
 
+Tuning rule: the paper's gains (Table 2), or, for another arm, H2 with every μ = eig(M⁻¹·H2) ≥ 2·margin
+and H1 = rate·H2 (not the shared budget of the fair comparison: this is the paper's law as printed).
+It runs in ideal mode only; its sign-consistent reading is ``paper_consistent``.
+
 Closed loop: S and Ṡ = q̈ + R are those of the trial being run, so the feedback is
 ``u = u_k + H1·S + H2·R + H2·q̈`` (acceleration gain K = H2) and the next memory is the
 torque applied. Theorem 3's convergence condition: ρ((I − B·H2)⁻¹) < 1 with B = M⁻¹(q).
@@ -102,6 +106,19 @@ class PDTypeILC(LearningLaw):
     def form(self) -> FeedbackForm:
         """Gs = H1, Gr = K = H2: u = u_k + H1·S + H2·(R + q̈)."""
         return self._form
+
+    @property
+    def feedback_bandwidth(self) -> float:
+        """The rate of S under the paper's gains [rad/s], the paper's gains and not the shared budget.
+
+        (H2 − M)·Ṡ = −H1·S + … gives eig((H2 − M)⁻¹·H1) → max eig(H2⁻¹·H1) for μ ≫ 1 (2 rad/s with Table 2).
+        """
+        return float(np.max(np.linalg.eigvals(np.linalg.solve(self.H2, self.H1)).real))
+
+    @property
+    def model_use(self) -> str:
+        """``none``: the ideal-mode algebraic loop is solved by the simulator, not by a model in the law."""
+        return "none"
 
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
         """u_{k+1} = the torque applied in trial k (the closed-loop law's memory)."""

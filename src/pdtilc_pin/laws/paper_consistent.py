@@ -92,7 +92,6 @@ class SignConsistentPDILC(LearningLaw):
         super().__init__(H1m.shape[0], q_filter)
         self.H1, self.H2 = H1m, H2m
         self._form = FeedbackForm.build(self.n, Gs=-self.H1, Gr=-self.H2, K=-self.H2)
-        self._bandwidth: float | None = None
         self._slope: float | None = None
 
     @classmethod

@@ -2,9 +2,11 @@
 
     u = −Kp·e − Kd·ė,      e = q − q_d
 
-Default gains for any arm: Kp = ω²·D, Kd = 2·ζ·ω·D with D = diag(max_q M_ii(q)) over
-the configurations the run visits, i.e. every joint behaves at worst like a unit mass
-servo of bandwidth ω [rad/s] and damping ζ. Without gravity compensation the error has
+Tuning rule (default, the fair-comparison budget of :mod:`.budget`): Kd = K_v, the gain that gives
+the velocity loop M·ë = −Kd·ė + … the shared bandwidth ω_b = max eig(M⁻¹·Kd) = loop gain / Tc
+over the run, and Kp = (ω_b/2)²·D/scale (critically damped at ω_b/2 on the smallest effective
+inertia). Given ``omega`` [rad/s] and ``zeta`` instead: Kp = ω²·D, Kd = 2·ζ·ω·D with
+D = diag(max_q M_ii(q)) (the rule before the budget). Without gravity compensation the error has
 a steady part ≈ Kp⁻¹·g(q): the baseline a learning law has to beat.
 """
 
@@ -21,10 +23,10 @@ from .base import GAIN, POSITIVE, FeedbackForm, LawContext, LearningLaw, Params,
 if TYPE_CHECKING:
     from ..simulate import Trial
 
-__all__ = ["FixedGainFeedback", "PDFeedback", "pd_gains"]
+__all__ = ["FixedGainFeedback", "PDFeedback", "pd_gains", "velocity_rate"]
 
 DEFAULT_OMEGA = 10.0
-"""Default closed-loop bandwidth ω of the PD feedback [rad/s]."""
+"""ω [rad/s] when only ``zeta`` is given (the default gains come from the budget)."""
 DEFAULT_ZETA = 1.0
 """Default damping ratio ζ (critical)."""
 
@@ -32,16 +34,23 @@ DEFAULT_ZETA = 1.0
 def pd_gains(
     params: Params, ctx: LawContext, *, kp: str = "Kp", kd: str = "Kd", scaled: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(Kp, Kd) from the config keys ``kp``/``kd``, or from ``omega`` and ``zeta``.
+    """(Kp, Kd) from the config keys ``kp``/``kd``, from ``omega`` and ``zeta``, or from the shared budget.
 
-    ``scaled``: multiply by D = diag(max M_ii) (joint-space PD); False gives the unit-mass
-    gains ω², 2ζω used inside computed torque.
+    ``scaled``: joint-space gains (D-scaled); False gives the unit-mass (acceleration-level) gains
+    used inside computed torque. Without ``omega``/``zeta`` the budget's
+    :meth:`~.budget.FeedbackBudget.pd` / :meth:`~.budget.FeedbackBudget.unit_pd` (module docstring).
     """
     n = ctx.robot.nv
     if params.has(kp):
         Kp, Kd = params.gain(kp, n), params.gain(kd, n)
         assert Kp is not None and Kd is not None
         return Kp, Kd
+    if not (params.has("omega") or params.has("zeta")):
+        from .budget import FeedbackBudget
+
+        budget = FeedbackBudget.from_context(ctx)
+        ctx.notes.append(budget.describe())
+        return budget.pd() if scaled else budget.unit_pd()
     omega = params.number("omega", DEFAULT_OMEGA)
     zeta = params.number("zeta", DEFAULT_ZETA)
     scale = np.eye(n)
@@ -49,6 +58,13 @@ def pd_gains(
         masses = ctx.masses()
         scale = np.diag(masses[:, np.arange(n), np.arange(n)].max(axis=0))
     return omega**2 * scale, 2.0 * zeta * omega * scale
+
+
+def velocity_rate(ctx: LawContext, Kd: np.ndarray, *, scaled: bool = True) -> float:
+    """The velocity loop's fastest rate [rad/s]: max eig(M⁻¹·Kd) over the run (scaled), max eig(Kd) else."""
+    if not scaled:
+        return float(np.max(np.linalg.eigvals(Kd).real))
+    return float(np.max(np.linalg.eigvals(np.linalg.solve(ctx.masses(), Kd)).real))
 
 
 class FixedGainFeedback(LearningLaw):
@@ -77,10 +93,12 @@ class FixedGainFeedback(LearningLaw):
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> FixedGainFeedback:
-        """``Kp``/``Kd``, or ``omega``/``zeta`` (scaled by the arm's inertia when ``scaled``)."""
+        """``Kp``/``Kd``, ``omega``/``zeta`` (scaled by the arm's inertia when ``scaled``), or the budget."""
         cls.check_params(params, path)
         Kp, Kd = pd_gains(Params(params, path, cls.config_keys), ctx, scaled=cls.scaled)
-        return cls(Kp, Kd)
+        law = cls(Kp, Kd)
+        law._bandwidth = velocity_rate(ctx, Kd, scaled=cls.scaled)
+        return law
 
     def form(self) -> FeedbackForm:
         """The feedback built by :meth:`terms`."""
@@ -101,8 +119,8 @@ class PDFeedback(FixedGainFeedback):
     Args:
         Kp: [N·m/rad], Kd: [N·m·s/rad], vectors (diagonal) or symmetric positive definite n×n.
 
-    Config (``[law] type = "pd"``): ``Kp``, ``Kd``, or ``omega`` [rad/s] (default 10) and
-    ``zeta`` (default 1) to derive them from M(q).
+    Config (``[law] type = "pd"``): ``Kp``, ``Kd``, or ``omega`` [rad/s] and ``zeta`` (default 1)
+    to derive them from M(q); none of them: the shared budget (module docstring).
 
     """
 

@@ -53,7 +53,7 @@ if TYPE_CHECKING:
     from ..robot import Robot
     from ..simulate import Trial
 
-__all__ = ["DEFAULT_LOOP_GAIN", "RealisablePTILC", "sampled_loop_bound"]
+__all__ = ["DEFAULT_LOOP_GAIN", "RealisablePTILC", "model_residual", "sampled_loop_bound"]
 
 DEFAULT_GAMMA = 1.0
 """Default learning rate γ (ρ = |1 − γ| = 0 on an exact model)."""
@@ -72,6 +72,27 @@ def sampled_loop_bound(delay: int) -> float:
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
         raise ParameterError(f"delay must be an integer >= 0 [periods], got {delay!r}")
     return 2.0 * math.sin(math.pi / (2.0 * (2 * delay + 1)))
+
+
+def model_residual(robot: Robot, data: Any, trial: Trial, *, full: bool = True) -> np.ndarray:
+    """u_k − RNEA_M̂(q_k, q̇_k, q̈_k) (``full``) or u_k − M̂(q_k)·ë_k, samples × n [N·m], on the stored trial.
+
+    q̈_k = q̈_d + ë_k with ë_k the central difference of the stored ė_k and q̈_d that of q̇ − ė
+    (= q̇_d), so the non-causal derivatives are exact between trials up to O(dt²).
+    """
+    dt = float(trial.t[1] - trial.t[0])
+    eddot = np.gradient(trial.edot, dt, axis=0)
+    target = np.array(trial.u, dtype=float)
+    model = robot.model
+    if full:
+        qdd = np.gradient(trial.v - trial.edot, dt, axis=0) + eddot
+        for i, (q, v) in enumerate(zip(trial.q, trial.v)):
+            target[i] -= pin.rnea(model, data, q, v, qdd[i])
+    else:
+        for i, q in enumerate(trial.q):
+            m = pin.crba(model, data, q)
+            target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+    return target
 
 
 class RealisablePTILC(LearningLaw):
@@ -196,19 +217,7 @@ class RealisablePTILC(LearningLaw):
         """
         if memory.shape != trial.u.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
-        dt = float(trial.t[1] - trial.t[0])
-        eddot = np.gradient(trial.edot, dt, axis=0)
-        target = np.array(trial.u, dtype=float)
-        model, data = self.robot.model, self._data
-        if self.feedforward:
-            # q̈_k = q̈_d + ë_k: q̈_d from the stored q̇ − ė (= q̇_d), differentiated like ė.
-            qdd = np.gradient(trial.v - trial.edot, dt, axis=0) + eddot
-            for i, (q, v) in enumerate(zip(trial.q, trial.v)):
-                target[i] -= pin.rnea(model, data, q, v, qdd[i])
-        else:
-            for i, q in enumerate(trial.q):
-                m = pin.crba(model, data, q)
-                target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+        target = model_residual(self.robot, self._data, trial, full=self.feedforward)
         return (1.0 - self.gamma) * memory + self.gamma * target
 
     def rho_matrix(self) -> np.ndarray:
