@@ -35,7 +35,16 @@ def _paper_run(name: str, trials: int = 4, duration: float = 4.0, engine: str = 
 
 
 def test_registry_lists_the_shipped_laws():
-    assert list(LAWS) == ["paper", "arimoto", "pd", "computed_torque", "realisable"]
+    assert list(LAWS) == [
+        "paper",
+        "arimoto",
+        "pd",
+        "computed_torque",
+        "realisable",
+        "paper_consistent",
+        "arimoto_inverse",
+        "ct_ilc",
+    ]
     for name, cls in LAWS.items():
         assert cls.name == name and cls.summary
         assert get_law(name) is cls
@@ -90,6 +99,9 @@ def test_learning_laws_reduce_the_error_on_the_paper_arm(name):
     # The realisable law's default nominal feedforward tracks from trial 1; model-free, it must learn.
     result = _paper_run(name, trials=5, **({"feedforward": 0} if name == "realisable" else {}))
     worst = result.mae_after_ts.max(axis=1)
+    if name == "ct_ilc":  # computed torque on the exact model: nothing to learn, the floor must hold
+        assert np.all(worst < 1e-7), worst
+        return
     assert worst[-1] < worst[0] / 20, worst
     assert np.all(worst[2:] <= worst[1] * 1.05), worst
 
@@ -183,8 +195,9 @@ def test_q_filter_is_zero_phase_and_low_pass():
 
 
 def test_q_filter_smooths_the_learned_memory():
-    plain = _paper_run("arimoto", trials=2, duration=2.5)
-    filtered = _paper_run("arimoto", trials=2, duration=2.5, q_filter=5.0)
+    # omega = 10: a soft feedback, so that the roughness of u is the memory's (the budget's gains dominate it).
+    plain = _paper_run("arimoto", trials=2, duration=2.5, omega=10.0)
+    filtered = _paper_run("arimoto", trials=2, duration=2.5, omega=10.0, q_filter=5.0)
     rough = lambda r: np.abs(np.diff(r.trials[1].u, 2, axis=0)).max()  # noqa: E731
     assert rough(filtered) < rough(plain)
     assert filtered.meta["law"]["q_filter"] == {"cutoff_hz": 5.0, "order": 2}

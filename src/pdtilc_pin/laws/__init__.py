@@ -48,13 +48,13 @@ LAWS: dict[str, type[LearningLaw]] = {
     cls.name: cls
     for cls in (
         PDTypeILC,
-        SignConsistentPDILC,
         ArimotoILC,
-        ArimotoInverseILC,
         PDFeedback,
         ComputedTorque,
-        ComputedTorqueILC,
         RealisablePTILC,
+        SignConsistentPDILC,
+        ArimotoInverseILC,
+        ComputedTorqueILC,
     )
 }
 """The registry: ``[law] type`` → law class."""

@@ -87,6 +87,8 @@ class ComputedTorqueILC(LearningLaw):
             raise ParameterError(f"learning rate gamma must lie in [0, 2) (0: learning off), got {gamma!r}")
         super().__init__(n, q_filter)
         self.robot, self.gamma = robot, float(gamma)
+        self.delay = 0
+        """The loop's delay d [periods] the update aligns for (:func:`~.realisable.model_residual`)."""
         self._data = robot.model.createData()
         self._form = FeedbackForm.build(n, model=True, Cp=-self.Kp, Cd=-self.Kd)
 
@@ -101,6 +103,7 @@ class ComputedTorqueILC(LearningLaw):
             raise ParameterError(f"{path}.gamma must lie in [0, 2), got {gamma!r}")
         q_filter = p.q_filter() if p.has("q_filter") else QFilter(DEFAULT_Q_FILTER_HZ, int(params.get("q_order", 2)))
         law = cls(ctx.robot, Kp, Kd, gamma=gamma, q_filter=q_filter)
+        law.delay = int(ctx.delay)
         law._bandwidth = velocity_rate(ctx, Kd, scaled=False)
         return law
 
@@ -117,7 +120,8 @@ class ComputedTorqueILC(LearningLaw):
         """(1 − γ)·m_k + γ·(u_k − RNEA_M̂(q_k, q̇_k, q̈_k)) (:func:`~.realisable.model_residual`)."""
         if memory.shape != trial.u.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
-        return (1.0 - self.gamma) * memory + self.gamma * model_residual(self.robot, self._data, trial)
+        residual = model_residual(self.robot, self._data, trial, shift=self.delay)
+        return (1.0 - self.gamma) * memory + self.gamma * residual
 
     def rho_matrix(self) -> np.ndarray:
         """Any SPD R: with M̂ = M the factor is |1 − γ| whatever μ."""

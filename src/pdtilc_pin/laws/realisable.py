@@ -74,22 +74,29 @@ def sampled_loop_bound(delay: int) -> float:
     return 2.0 * math.sin(math.pi / (2.0 * (2 * delay + 1)))
 
 
-def model_residual(robot: Robot, data: Any, trial: Trial, *, full: bool = True) -> np.ndarray:
+def model_residual(robot: Robot, data: Any, trial: Trial, *, full: bool = True, shift: int = 0) -> np.ndarray:
     """u_k − RNEA_M̂(q_k, q̇_k, q̈_k) (``full``) or u_k − M̂(q_k)·ë_k, samples × n [N·m], on the stored trial.
 
     q̈_k = q̈_d + ë_k with ë_k the central difference of the stored ė_k and q̈_d that of q̇ − ė
-    (= q̇_d), so the non-causal derivatives are exact between trials up to O(dt²).
+    (= q̇_d), so the non-causal derivatives are exact between trials up to O(dt²). ``shift`` = d,
+    the loop's delay [periods]: the torque commanded at sample i reached the plant in the state
+    measured at sample i + d, so row i is paired with the measured state of row i + d (the last d
+    rows with the last state). Without it the residual of a delayed loop holds u̇·d·Tc of
+    misalignment, which the memory integrates from trial to trial (measured: the paper's arm,
+    noise-free, d = 1, max |e| grew from 1.7e-4 to 7.8e-2 rad over 30 trials).
     """
     dt = float(trial.t[1] - trial.t[0])
-    eddot = np.gradient(trial.edot, dt, axis=0)
+    idx = np.minimum(np.arange(len(trial.t)) + int(shift), len(trial.t) - 1)
+    eddot = np.gradient(trial.edot, dt, axis=0)[idx]
     target = np.array(trial.u, dtype=float)
     model = robot.model
+    qs, vs = trial.q[idx], trial.v[idx]
     if full:
-        qdd = np.gradient(trial.v - trial.edot, dt, axis=0) + eddot
-        for i, (q, v) in enumerate(zip(trial.q, trial.v)):
+        qdd = np.gradient(trial.v - trial.edot, dt, axis=0)[idx] + eddot
+        for i, (q, v) in enumerate(zip(qs, vs)):
             target[i] -= pin.rnea(model, data, q, v, qdd[i])
     else:
-        for i, q in enumerate(trial.q):
+        for i, q in enumerate(qs):
             m = pin.crba(model, data, q)
             target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
     return target
@@ -106,6 +113,8 @@ class RealisablePTILC(LearningLaw):
         q_filter: the zero-phase Q-filter (default 10 Hz; None disables it).
         feedforward: add the nominal inverse dynamics M̂(q)·q̈_d + ĥ(q, q̇) at the measured state
             (default); False: model-free feedback (M̂ then only enters the update).
+        delay: the loop's sensor + actuator delay d [periods]: the update pairs the torque of
+            sample i with the state measured at i + d (:func:`model_residual`).
 
     Config (``[law] type = "realisable"``): ``Ks`` (or ``loop_gain`` = Tc·max eig((M + Ka)⁻¹·Ks);
     default: the shared budget's, :class:`~.budget.FeedbackBudget`), ``Ka`` (default 0), ``gamma``
@@ -136,6 +145,7 @@ class RealisablePTILC(LearningLaw):
         gamma: float = DEFAULT_GAMMA,
         q_filter: QFilter | None = DEFAULT_Q_FILTER,
         feedforward: bool = True,
+        delay: int = 0,
     ) -> None:
         n = robot.nv
         self.Ks = gain_matrix(Ks, "Ks", n=n)
@@ -145,6 +155,9 @@ class RealisablePTILC(LearningLaw):
         super().__init__(n, q_filter)
         self.robot, self.gamma, self.feedforward = robot, float(gamma), bool(feedforward)
         self._slope: float | None = None
+        if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
+            raise ParameterError(f"delay must be an integer >= 0 [periods], got {delay!r}")
+        self.delay = int(delay)
         self._data = robot.model.createData()
         zero = np.zeros((n, n))
         self._form = FeedbackForm(
@@ -174,7 +187,7 @@ class RealisablePTILC(LearningLaw):
                 f"γ = {gamma:g}, Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
             )
         feedforward = bool(params.get("feedforward", 1))
-        law = cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter, feedforward=feedforward)
+        law = cls(ctx.robot, Ks, Ka, gamma=gamma, q_filter=q_filter, feedforward=feedforward, delay=int(ctx.delay))
         law._sized(ctx, budget)
         return law
 
@@ -217,7 +230,7 @@ class RealisablePTILC(LearningLaw):
         """
         if memory.shape != trial.u.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
-        target = model_residual(self.robot, self._data, trial, full=self.feedforward)
+        target = model_residual(self.robot, self._data, trial, full=self.feedforward, shift=self.delay)
         return (1.0 - self.gamma) * memory + self.gamma * target
 
     def rho_matrix(self) -> np.ndarray:
