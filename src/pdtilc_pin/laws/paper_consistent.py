@@ -18,7 +18,9 @@ Tuning rule (any arm, from M(q) along the run, the controller's model only to si
   inside the sampled neutral-type bound μ < 1 (backward-difference q̈; < 2/β − 1 filtered);
 - H1 = the shared budget's K_v (:class:`~.budget.FeedbackBudget` with Ka = H2): the same sampled loop
   gain Tc·max eig((M + H2)⁻¹·H1) as every other fair law, min(0.3, ½·exact bound);
-- Q-filter 10 Hz (the cutoff the sign-consistent law was first measured with).
+- Q-filter 5 Hz: measured (benchmarks/consistent_evidence.py, UR5, noise 1e-4, 30 trials) with 10 Hz the
+  worst mean |e| after Ts rose from 9.1e-5 (trial 4) to 3.2e-3 rad (trial 30); with 5 Hz it stays at
+  8.3–8.6e-5 rad (15 trials measured).
 
 Before trial 1 of a digital run the exact sampled-loop condition (:func:`~.sampled_loop.s_loop_condition`)
 is checked at the initial state; a failure stops the run with an error naming μ and the bound.
@@ -53,8 +55,8 @@ __all__ = ["DEFAULT_MU_A", "SignConsistentPDILC"]
 
 DEFAULT_MU_A = 0.25
 """Default max eig(M⁻¹·H2) along the run: a quarter of the backward-difference bound 1."""
-DEFAULT_Q_FILTER_HZ = 10.0
-"""Default Q-filter cutoff [Hz]."""
+DEFAULT_Q_FILTER_HZ = 5.0
+"""Default Q-filter cutoff [Hz] (10 Hz drifted on UR5 with noise: module docstring)."""
 DEFAULT_Q_FILTER = QFilter(DEFAULT_Q_FILTER_HZ)
 
 
@@ -63,11 +65,11 @@ class SignConsistentPDILC(LearningLaw):
 
     Args:
         H1: gain on S [N·m·s/rad]; H2: gain on Ṡ [N·m·s²/rad] (symmetric positive definite, or vectors).
-        q_filter: zero-phase Q-filter on the stored memory (default 10 Hz; None: none).
+        q_filter: zero-phase Q-filter on the stored memory (default 5 Hz; None: none).
 
     Config (``[law] type = "paper_consistent"``): ``H1`` and ``H2``, or neither to derive them:
     ``mu_a`` (max eig(M⁻¹·H2), default 0.25) and ``loop_gain`` (Tc·max eig((M + H2)⁻¹·H1), default the
-    shared budget's); ``q_filter`` [Hz] (default 10), ``q_order``.
+    shared budget's); ``q_filter`` [Hz] (default 5), ``q_order``.
 
     """
 
