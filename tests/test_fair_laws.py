@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import pdtilc_pin as p
+from pdtilc_pin.defaults import default_reference
 from pdtilc_pin.exceptions import DivergenceError
 from pdtilc_pin.laws import LAWS, MODEL_USES, LawContext, law_from_params
 from pdtilc_pin.laws.budget import effective_inertia
@@ -26,7 +27,7 @@ REF = p.SinusoidReference.paper()
 
 
 def _ctx(robot: p.Robot, **kw) -> LawContext:
-    qd = sample_reference(REF if robot.nv == 2 else p.default_reference(robot), np.linspace(0, 5, 100), robot.nv)[0]
+    qd = sample_reference(REF if robot.nv == 2 else default_reference(robot), np.linspace(0, 5, 100), robot.nv)[0]
     return LawContext(robot, qd, **kw)
 
 
@@ -86,11 +87,15 @@ def test_loop_polynomial_special_cases():
     # d = 0, a → 0 with Ka: g < 2·(1 − μa), i.e. Tc·eig((M + Ka)⁻¹·Ks) < 2·(1 − μa)/(1 + μa).
     for mu_a in (0.0, 0.25, 0.5, 0.9):
         assert loop_gain_bound(1e-7, 0, mu_a) == pytest.approx(2.0 * (1.0 - mu_a), abs=1e-4)
-    # The neutral-type q̈ loop alone (g = 0, a = 0): μa < 1, and μa < 2/β − 1 filtered.
-    assert max_root(0.0, 0.0, 0, 0.99) < 1.0 < max_root(0.0, 0.0, 0, 1.01)
+    # The neutral-type q̈ loop alone (g = 0, a = 0; the double root at z = 1 set aside): μa < 1, μa < 2/β − 1 filtered.
+    def neutral(mu_a: float, beta: float = 1.0) -> float:
+        roots = np.roots(loop_polynomial(0.0, 0.0, 0, mu_a, beta))
+        return float(np.abs(roots[np.abs(roots - 1.0) > 1e-6]).max())
+
+    assert neutral(0.99) < 1.0 < neutral(1.01)
     beta = 1.0 - math.exp(-2.0 * math.pi * 50.0 * 1e-3)
     edge = 2.0 / beta - 1.0
-    assert max_root(0.0, 0.0, 0, 0.99 * edge, beta) < 1.0 < max_root(0.0, 0.0, 0, 1.01 * edge, beta)
+    assert neutral(0.99 * edge, beta) < 1.0 < neutral(1.01 * edge, beta)
     # Small g: the double root at z = 1 stays inside iff a < 2/(2d + 1), whatever the gain.
     for d in (0, 1, 2):
         edge_a = 2.0 / (2 * d + 1)
@@ -120,7 +125,7 @@ def test_pre_trial_check_refuses_an_unstable_s_loop_naming_mu_and_the_bound(ur5)
     ctx = _ctx(ur5)
     D = effective_inertia(ctx.masses())
     law = law_from_params("realisable", {"Ka": (0.5 * D).tolist(), "loop_gain": 0.3}, ctx)
-    ref = p.default_reference(ur5)
+    ref = default_reference(ur5)
     x0 = np.concatenate([ref.position(0.0), np.zeros(6)])[None]
     with pytest.raises(DivergenceError, match=r"cannot run in digital mode.*μ = eig\(M⁻¹·Ka\) = .*exact bound is"):
         p.run_ilc(ur5, ref, p.PredefinedTimeSurface(Ts=0.1), law, trials=1, duration=0.2, initial_states=x0,

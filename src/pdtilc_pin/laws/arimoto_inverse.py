@@ -126,8 +126,10 @@ class ArimotoInverseILC(LearningLaw):
             closed[i] += (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
         return memory - self.gamma * closed
 
-    def rho_matrix(self) -> np.ndarray:
+    def rho_matrix(self) -> np.ndarray | None:
         """Any SPD R: with M̂ = M the factor is |1 − γ| whatever μ."""
+        if self.gamma == 0.0:
+            return None  # learning off: no trial-to-trial factor
         return np.eye(self.n)
 
     def contraction(self, mu: np.ndarray) -> np.ndarray:

@@ -123,8 +123,10 @@ class ComputedTorqueILC(LearningLaw):
         residual = model_residual(self.robot, self._data, trial, shift=self.delay)
         return (1.0 - self.gamma) * memory + self.gamma * residual
 
-    def rho_matrix(self) -> np.ndarray:
+    def rho_matrix(self) -> np.ndarray | None:
         """Any SPD R: with M̂ = M the factor is |1 − γ| whatever μ."""
+        if self.gamma == 0.0:
+            return None  # learning off: no trial-to-trial factor
         return np.eye(self.n)
 
     def contraction(self, mu: np.ndarray) -> np.ndarray:

@@ -233,8 +233,10 @@ class RealisablePTILC(LearningLaw):
         target = model_residual(self.robot, self._data, trial, full=self.feedforward, shift=self.delay)
         return (1.0 - self.gamma) * memory + self.gamma * target
 
-    def rho_matrix(self) -> np.ndarray:
+    def rho_matrix(self) -> np.ndarray | None:
         """Any SPD R: with M̂ = M (the model the trial saw) the factor does not depend on μ (see contraction)."""
+        if self.gamma == 0.0:
+            return None  # learning off: no trial-to-trial factor
         return np.eye(self.n)
 
     def contraction(self, mu: np.ndarray) -> np.ndarray:
