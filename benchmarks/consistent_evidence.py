@@ -75,7 +75,10 @@ def payload_rho(robot_name: str) -> float:
     plant = plant_robot(exp.robot, payload=0.2 * exp.robot.total_mass)
     qd = sample_reference(exp.reference, np.linspace(0.0, exp.config.duration, 200), exp.robot.nv)[0]
     n = exp.robot.nv
-    rho = [np.abs(np.linalg.eigvals(np.eye(n) - exp.robot.mass_matrix(q) @ np.linalg.inv(plant.mass_matrix(q)))).max() for q in qd]
+    rho = [
+        np.abs(np.linalg.eigvals(np.eye(n) - exp.robot.mass_matrix(q) @ np.linalg.inv(plant.mass_matrix(q)))).max()
+        for q in qd
+    ]
     return float(max(rho))
 
 
