@@ -199,3 +199,28 @@ def test_no_chatter_from_a_tiny_initial_error_over_30_trials(two_link, delay):
     assert max(s_max) <= s_bound, (max(s_max), s_bound)
     assert max(hp) <= 0.05, max(hp)
     assert s_max[-1] <= 1.5 * s_max[1], s_max
+
+
+def test_realisable_memory_learns_the_disturbance_only(two_link):
+    """Exact model, digital mode (noise-free), d(t) = [3·sin t, 1 − e^(−t)]: the fixed point is m = −G = −d(t).
+
+    (The memory learns the disturbance plus the model error along the trial, not the tracking: S is
+    held by the in-trial feedback.) Away from the Q-filter's end transients, after 3 trials; the
+    tolerance 0.25 N·m (|d| up to 3 N·m) covers the O(Tc) error of the held torque against the
+    central-difference q̈ (measured 0.20 N·m on joint 1, 0.04 on joint 2).
+    """
+    from pdtilc_pin.disturbance import paper_disturbance
+
+    law = law_from_params("realisable", {}, _ctx(two_link))
+    x0 = np.concatenate([REF.position(0.0), REF.velocity(0.0)])
+    result = p.run_ilc(
+        two_link, REF, p.PredefinedTimeSurface.paper(Ts=2.0), law, trials=3, duration=3.0,
+        initial_states=np.tile(x0, (3, 1)), disturbance=paper_disturbance, digital=DigitalSettings(),
+    )
+    memory = np.zeros_like(result.trials[0].u)
+    for trial in result.trials:
+        memory = law.next_memory(memory, trial)
+    t = result.trials[-1].t
+    d = np.array([paper_disturbance(ti) for ti in t])
+    middle = (t > 0.5) & (t < 2.5)
+    np.testing.assert_allclose(memory[middle], -d[middle], rtol=0, atol=0.25)
