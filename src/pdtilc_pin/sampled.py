@@ -196,7 +196,8 @@ def digital_instability(
     listed = ", ".join(f"{x:.4g}" for x in sorted(mu.real))
     paper = (
         " With e = q − q_d the paper's law (K = H2) is positive feedback on S; Theorem 3 needs every μ > 2, "
-        "so it cannot hold for a sampled controller: use law 'realisable' (weak, stabilising q̈ feedback)."
+        "so it cannot hold for a sampled controller: use law 'paper_consistent' (the sign-consistent reading, "
+        "model-free) or 'realisable' (weak q̈ feedback, convergence from the update)."
         if np.all(np.linalg.eigvalsh(0.5 * (K + K.T)) > 0)
         else ""
     )
