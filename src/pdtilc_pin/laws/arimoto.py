@@ -19,9 +19,7 @@ loop gain |PC| is large (low frequencies) and not at all where it vanishes.
 Tuning rule (default): the feedback of :mod:`.pd`, i.e. the shared budget of :mod:`.budget`
 (Kd with max eig(M⁻¹·Kd) = ω_b, Kp = (ω_b/2)²·D/scale), and Γp = s·Kp, Γd = s·Kd with s = 1 (the
 next feedforward is this trial's applied torque: "learning from the feedback"). The model-inverse
-learning gain (the textbook choice) is the law ``arimoto_inverse``. With identical initial states
-every trial the errors of two runs agree to rounding: the slowness of this law is its learning
-gain, not the random initial states.
+learning gain (the textbook choice) is the law ``arimoto_inverse``.
 """
 
 from __future__ import annotations
