@@ -103,8 +103,14 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
             seed=c.seed,
         )
 
+    digital_mode = c.mode == "digital"
     ctx = LawContext(
-        robot, _visited_configurations(reference, x0, c.duration), dt=c.step
+        robot,
+        _visited_configurations(reference, x0, c.duration),
+        dt=c.step,
+        delay=c.digital_settings.sensor_delay + c.digital_settings.actuator_delay if digital_mode else 0,
+        acceleration=c.digital_settings.acceleration if digital_mode else "difference",
+        cutoff=c.digital_settings.cutoff,
     )
     law = law_from_params(c.law_type, c.law_params, ctx, path=c.law_path)
     if law.n != n:

@@ -148,12 +148,20 @@ def draw_trial_noise(settings: DigitalSettings, samples: int, n: int, trial_inde
     return TrialNoise(nq, nv, amp, omega, phase)
 
 
-def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: float) -> str:
+def digital_instability(
+    law: LearningLaw, robot: Robot, q: np.ndarray, period: float, settings: DigitalSettings | None = None
+) -> str:
     """Why a law that feeds back q̈ with gain K cannot run sampled: empty when every |μ(M⁻¹·K)| < 1.
 
     With q̈ known one period late, M·q̈(t) = K·q̈(t − Tc) + … is a neutral-type delay system with
     roots Re s = ln|μ|/Tc, μ an eigenvalue of M⁻¹·K: unstable for |μ| > 1, whatever the sign of K.
+    A law with its own exact condition (``law.digital_condition``) is checked by it instead.
     """
+    s = settings or DigitalSettings(period=period)
+    delay = s.sensor_delay + s.actuator_delay
+    own = law.digital_condition(robot.mass_matrix(q), period, delay=delay, acceleration=s.acceleration, cutoff=s.cutoff)
+    if own is not None:
+        return own
     K = np.asarray(law.acceleration_gain, dtype=float)
     if not np.any(K):
         return ""
@@ -164,7 +172,8 @@ def digital_instability(law: LearningLaw, robot: Robot, q: np.ndarray, period: f
     listed = ", ".join(f"{x:.4g}" for x in sorted(mu.real))
     paper = (
         " With e = q − q_d the paper's law (K = H2) is positive feedback on S; Theorem 3 needs every μ > 2, "
-        "so it cannot hold for a sampled controller: use law 'realisable' (weak, stabilising q̈ feedback)."
+        "so it cannot hold for a sampled controller: use law 'paper_consistent' (the sign-consistent reading, "
+        "model-free) or 'realisable' (weak q̈ feedback, convergence from the update)."
         if np.all(np.linalg.eigvalsh(0.5 * (K + K.T)) > 0)
         else ""
     )

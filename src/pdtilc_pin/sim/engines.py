@@ -161,7 +161,7 @@ def _run_digital(
     digital = setup.digital
     assert digital is not None
     plant = setup.true_plant
-    why = digital_instability(law, robot, x0[: robot.nv], digital.period) if digital.check_stability else ""
+    why = digital_instability(law, robot, x0[: robot.nv], digital.period, digital) if digital.check_stability else ""
     if why:
         raise DivergenceError(
             f"trial {trial_index} cannot run in digital mode (checked before the trial, at its initial state){why} "
