@@ -28,7 +28,7 @@ import numpy as np
 from pdtilc_pin.app.config import parse_config, shipped_configs, tomllib
 from pdtilc_pin.app.experiment import build_experiment, run_experiment
 from pdtilc_pin.references import sample_reference
-from pdtilc_pin.sampled import plant_robot
+from pdtilc_pin.sim import plant_robot
 
 HERE = Path(__file__).parent
 DIGITAL = {"controller": {"mode": "digital"}, "sensors": {"noise_q": 1e-4, "noise_v": 1e-4}}

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 import pdtilc_pin as p
-from pdtilc_pin.defaults import default_reference
 from pdtilc_pin.exceptions import DivergenceError
 from pdtilc_pin.laws import LAWS, MODEL_USES, LawContext, law_from_params
 from pdtilc_pin.laws.budget import effective_inertia
@@ -21,7 +20,8 @@ from pdtilc_pin.laws.sampled_loop import (
     max_root,
 )
 from pdtilc_pin.references import sample_reference
-from pdtilc_pin.sampled import DigitalSettings
+from pdtilc_pin.references.sinusoid import default_reference
+from pdtilc_pin.sim import DigitalSettings
 
 REF = p.SinusoidReference.paper()
 

@@ -41,7 +41,7 @@ from .pd import pd_gains, velocity_rate
 
 if TYPE_CHECKING:
     from ..robot import Robot
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["ArimotoInverseILC"]
 

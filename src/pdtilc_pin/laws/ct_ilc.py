@@ -41,7 +41,7 @@ from .realisable import model_residual
 
 if TYPE_CHECKING:
     from ..robot import Robot
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["ComputedTorqueILC"]
 

@@ -49,7 +49,7 @@ from .budget import FeedbackBudget, effective_inertia
 from .sampled_loop import filter_weight, s_loop_condition
 
 if TYPE_CHECKING:
-    from ..simulate import Trial
+    from ..trial import Trial
 
 __all__ = ["DEFAULT_MU_A", "SignConsistentPDILC"]
 
