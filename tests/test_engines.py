@@ -9,6 +9,7 @@ import pytest
 
 import pdtilc_pin as p
 from pdtilc_pin import kernel
+from pdtilc_pin.laws import LAWS, LawContext, law_from_params
 from pdtilc_pin.simulate import TimeGrid, simulate_trial
 
 
@@ -168,3 +169,71 @@ def test_engines_agree_past_ts_with_the_default_regularisation(arm):
         np.testing.assert_allclose(tc.q, tp.q, rtol=0, atol=1e-6, err_msg="q")
         np.testing.assert_allclose(tc.u, tp.u, rtol=0, atol=1e-3, err_msg="u")
         assert np.all(tc.s[0] == 0.0) and np.all(tp.s[0] == 0.0)
+
+
+def _capture(monkeypatch, name: str) -> list:
+    """Every KernelRun that kernel.<name> returns during the test, as (calls, arrays) before the caller pops any."""
+    runs: list = []
+    real = getattr(kernel, name)
+
+    def spy(*args, **kwargs):
+        run = real(*args, **kwargs)
+        runs.append((run.calls, dict(run.arrays)))
+        return run
+
+    monkeypatch.setattr(kernel, name, spy)
+    return runs
+
+
+@requires_kernel
+@pytest.mark.parametrize("name", list(LAWS))
+def test_the_kernel_forms_m_only_where_rho_needs_it(name, monkeypatch):
+    """One ABA per RK4 stage, one RNEA more for a model-based law, crba + eig(M⁻¹·R) only at the samples of a
+    law whose ρ is a function of μ; the others return μ empty (no ρ) or NaN (ρ independent of μ), and their
+    ρ is the numpy engine's."""
+    robot = p.load_robot("ur5")
+    n = robot.nv
+    ref = p.SinusoidReference(amplitude=np.full(n, 0.3), omega=np.linspace(1.0, 2.0, n), offset=0.1)
+    x0 = np.concatenate([np.full(n, 0.2), np.full(n, -0.3)])
+    law = law_from_params(name, {}, LawContext(robot, np.vstack([ref.position(0.0), x0[:n]])))
+    grid = TimeGrid(0.05, 1e-3)
+    surface = p.PredefinedTimeSurface(Ts=0.2, alpha=50.0, eps=1e-4)
+    runs = _capture(monkeypatch, "run_ideal")
+    tc = simulate_trial(robot, ref, surface, law, x0, None, grid, engine="compiled")
+    tp = simulate_trial(robot, ref, surface, law, x0, None, grid, engine="python")
+    ((calls, arrays),) = runs
+    form, R, samples = law.form(), law.rho_matrix(), grid.steps + 1
+    measured = R is not None and law.rho_uses_mass
+    assert calls["aba"] == 4 * grid.steps + 1
+    assert calls["rnea"] == (4 * grid.steps + 1 if form.model else 0)
+    assert calls["crba"] == calls["eig"] == (samples if measured else 0)
+    mu = arrays["mu"]
+    if R is None:
+        assert mu.shape == (samples, 0) and np.all(np.isnan(tc.rho))
+    elif not measured:
+        assert mu.shape == (samples, n) and np.all(np.isnan(mu))
+    else:
+        assert mu.shape == (samples, n) and np.all(np.isfinite(mu))
+    np.testing.assert_allclose(tc.rho, tp.rho, rtol=1e-9, atol=0, equal_nan=True)
+
+
+@requires_kernel
+def test_the_digital_kernel_forms_m_only_where_rho_needs_it(monkeypatch):
+    """Digital mode, realisable law (ρ = |1 − γ| whatever M): 4·substeps plant ABAs a period, one RNEA a sample, no crba."""
+    from pdtilc_pin.sampled import DigitalSettings
+
+    robot = p.load_robot("two_link")
+    ref = p.SinusoidReference(amplitude=np.full(2, 0.3), omega=np.array([1.0, 2.0]), offset=0.1)
+    law = law_from_params("realisable", {"gamma": 0.5}, LawContext(robot, np.zeros((1, 2)) + 0.1))
+    grid, settings = TimeGrid(0.05, 1e-3), DigitalSettings(substeps=3)
+    x0 = np.concatenate([ref.position(0.0) + 0.05, np.zeros(2)])
+    runs = _capture(monkeypatch, "run_digital")
+    args = (robot, ref, p.PredefinedTimeSurface(Ts=0.2), law, x0, None, grid)
+    tc = simulate_trial(*args, engine="compiled", digital=settings)
+    tp = simulate_trial(*args, engine="python", digital=settings)
+    ((calls, _),) = runs
+    assert calls["aba"] == 4 * 3 * grid.steps
+    assert calls["rnea"] == grid.steps + 1
+    assert calls["crba"] == calls["eig"] == 0
+    np.testing.assert_array_equal(tc.rho, np.full(grid.steps + 1, abs(1.0 - law.gamma)))
+    np.testing.assert_array_equal(tc.rho, tp.rho)

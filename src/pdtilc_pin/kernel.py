@@ -1,11 +1,18 @@
-"""The compiled trial kernel: the RK4 loop of :mod:`pdtilc_pin.simulate` in C++ over Pinocchio.
+"""The compiled trial kernel: both trial loops in C++ over Pinocchio, and their Python adapter.
 
 Built at install time against pip's ``pin`` headers (see setup.py) as a pybind11 extension
-whose arguments are typed and shape-checked. The model is handed over joint by joint (type,
-axis, placement, inertia), so the C++ side runs on the very model the Python side loaded,
-reduced models and gravity included. When the kernel is missing or fails its self-check,
-callers fall back to the numpy simulator, which computes the same thing (set
-``PDTILC_REQUIRE_KERNEL=1`` to make that an error, as CI does).
+(``_kernel/engine.cpp`` over Pinocchio, ``_kernel/bindings.cpp`` over pybind11) whose arguments
+are typed and shape-checked. The model is handed over joint by joint (type, axis, placement,
+inertia), so the C++ side runs on the very model the Python side loaded, reduced models and
+gravity included. When the kernel is missing or fails its self-check, callers fall back to the
+numpy simulator, which computes the same thing (set ``PDTILC_REQUIRE_KERNEL=1`` to make that an
+error, as CI does).
+
+The adapter is the only code that talks to the extension: :func:`run_ideal` and
+:func:`run_digital` hand one trial over (the law's form, the surface and the hardware as objects
+built once per trial) and turn the kernel's status into an error through one map
+(:data:`STATUS`); the engines' failure messages (:func:`divergence_error`,
+:func:`singular_error`, :func:`torque_error`) are shared with the numpy engines.
 """
 
 from __future__ import annotations
@@ -13,17 +20,43 @@ from __future__ import annotations
 import ctypes
 import functools
 import importlib
+import math
 import os
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import KernelUnavailableError, PdtilcWarning
+from .exceptions import DivergenceError, KernelUnavailableError, PdtilcWarning, ShapeError
 
-__all__ = ["build_kernel", "kernel_status", "load_kernel", "model_arrays", "supports_model"]
+if TYPE_CHECKING:
+    from .laws import LearningLaw
+    from .surface import PredefinedTimeSurface
+
+__all__ = [
+    "API",
+    "STATUS",
+    "KernelRun",
+    "build_kernel",
+    "divergence_error",
+    "kernel_form",
+    "kernel_status",
+    "kernel_surface",
+    "load_kernel",
+    "model_arrays",
+    "run_digital",
+    "run_ideal",
+    "singular_error",
+    "supports_model",
+    "torque_error",
+]
+
+API = 2
+"""The extension's interface version (``_trial_kernel.API``); another one is refused (rebuild it)."""
 
 _JOINT_CODES = {
     "JointModelRX": 0,
@@ -35,7 +68,7 @@ _JOINT_CODES = {
     "JointModelPZ": 6,
     "JointModelPrismaticUnaligned": 7,
 }
-"""Pinocchio joint types the kernel rebuilds → their codes in trial_kernel.cpp."""
+"""Pinocchio joint types the kernel rebuilds → their codes in _kernel/engine.cpp."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -57,7 +90,9 @@ def _load() -> tuple[Any, str]:
 
 
 def _self_check(module: Any) -> str | None:
-    """Compare one crba + nonLinearEffects of the kernel with Python's Pinocchio."""
+    """Check the interface version, and compare one crba + nonLinearEffects of the kernel with Python's Pinocchio."""
+    if getattr(module, "API", 1) != API:
+        return f"the compiled kernel has interface {getattr(module, 'API', 1)}, this version needs {API} (rebuild it)"
     model = pin.buildSampleModelManipulator()
     if not supports_model(model):
         return None
@@ -151,3 +186,228 @@ def model_arrays(model: pin.Model) -> dict[str, np.ndarray]:
         "gravity": gravity,
         "njoints": np.array(nj),
     }
+
+
+# -- one trial in the kernel -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class KernelRun:
+    """One finished compiled trial.
+
+    Attributes:
+        arrays: the trial's arrays on the samples (``q``, ``v``, ``qdd``, ``u``, ``e``, ``edot``,
+            ``s``, ``sdot``; digital mode also ``q_true``, ``v_true``, ``torque``), ``s0`` and ``mu``:
+            μ = eig(M⁻¹·R) at every sample (samples × n) for a law whose ρ is a function of it,
+            NaN (samples × n) for a law whose contraction does not depend on μ
+            (``rho_uses_mass = False``), samples × 0 for a law without ρ.
+        calls: how many times the trial called each Pinocchio algorithm (``aba``, ``rnea``,
+            ``crba``, ``nle``) and the eigenvalue solver (``eig``; n = 2 uses a closed form), and
+            ``seconds``, the C++ loop's own wall time.
+
+    """
+
+    arrays: dict[str, np.ndarray]
+    calls: dict[str, float]
+
+
+def kernel_form(lib: Any, law: LearningLaw) -> Any:
+    """The law's :class:`~pdtilc_pin.laws.FeedbackForm` as a kernel ``Form``, with L = R^(−1/2) when ρ needs μ."""
+    from .laws.base import inverse_sqrt
+
+    form = law.form()
+    if form is None:
+        raise ValueError(f"the law {type(law).__qualname__} has no generic feedback form")
+    R = law.rho_matrix()
+    root = inverse_sqrt(R) if R is not None and law.rho_uses_mass else None
+    return lib.Form(**form.matrices(), model=form.model, rho_root=root)
+
+
+def kernel_surface(lib: Any, surface: PredefinedTimeSurface) -> Any:
+    """The surface's constants as a kernel ``Surface`` (ε = None counts as 0, as in ``phi_dphi``)."""
+    eps = 0.0 if surface.eps is None else float(surface.eps)
+    return lib.Surface(surface.c, surface.a, surface.b, surface.lam, surface.alpha, eps)
+
+
+def run_ideal(
+    lib: Any,
+    model: pin.Model,
+    law: LearningLaw,
+    surface: PredefinedTimeSurface,
+    *,
+    qd: np.ndarray,
+    vd: np.ndarray,
+    ad: np.ndarray,
+    decay: np.ndarray,
+    memory: np.ndarray,
+    disturbance: np.ndarray,
+    x0: np.ndarray,
+    dt: float,
+    bound: float,
+    trial_index: int,
+) -> KernelRun:
+    """One ideal-mode trial of ``law`` on ``model`` in the kernel (simulate.py's loop).
+
+    The reference (qd, vd, ad), exp(−α·t) (decay), the memory and the time-only disturbance
+    are sampled on the half-step grid t_j = j·dt/2 (2N + 1 rows); x0 = (q(0), q̇(0)).
+
+    Raises:
+        DivergenceError: the trial diverged, or M(q) − K turned singular (:data:`STATUS`).
+
+    """
+    kernel = build_kernel(lib, model)
+    status, fail_time, arrays, calls = kernel.run_ideal(
+        kernel_form(lib, law), kernel_surface(lib, surface), qd, vd, ad, decay, memory, disturbance, x0, dt, bound
+    )
+    if status != 0:
+        i = int(round(fail_time / dt))
+        raise _failure(status, trial_index, fail_time, arrays["q"][i], arrays["v"][i], bound)
+    return KernelRun(_with_mu(law, arrays), dict(calls))
+
+
+def run_digital(
+    lib: Any,
+    controller: Any,
+    plant_model: pin.Model,
+    settings: Any,
+    *,
+    disturbance: np.ndarray,
+    noise_q: np.ndarray,
+    noise_v: np.ndarray,
+    x0: np.ndarray,
+    bound: float,
+    trial_index: int,
+    hint: Callable[[], str] | None = None,
+    record: dict[str, np.ndarray] | None = None,
+) -> KernelRun:
+    """One digital-mode trial in the kernel (sampled.py's loop, controller.py's step).
+
+    ``controller`` is a :class:`~pdtilc_pin.controller.Controller` (its model, law, surface,
+    reference samples, memory, q̈ estimate and torque limit), ``settings`` the
+    :class:`~pdtilc_pin.sampled.DigitalSettings` (substeps, delays, encoder); the disturbance is
+    d(t) + d_nr(t) at the plant's stage times (2·N·substeps + 1 rows), the noise samples × n.
+    ``hint`` adds to a divergence message (called only then); ``record`` receives the plant's
+    ``q``, ``v`` and the applied ``torque``, as in :func:`~pdtilc_pin.sampled.run_digital_trial`.
+
+    Raises:
+        ShapeError: x0 is not (q, q̇) of the plant.
+        DivergenceError: the plant diverged, or the torque turned non-finite (:data:`STATUS`).
+
+    """
+    n = plant_model.nv
+    x0 = np.ascontiguousarray(x0, dtype=float)
+    if x0.shape != (2 * n,):
+        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
+    kernel = build_kernel(lib, controller.robot.model)
+    arrays = model_arrays(plant_model)
+    arrays.pop("njoints")
+    kernel.set_plant(**arrays)
+    counts = settings.encoder_counts
+    hardware = lib.Hardware(
+        substeps=settings.substeps,
+        sensor_delay=settings.sensor_delay,
+        actuator_delay=settings.actuator_delay,
+        encoder_step=2.0 * math.pi / counts if counts else 0.0,
+        filtered=controller.acceleration == "filtered",
+        beta=controller._beta,
+        limit=controller.torque_limit,
+    )
+    status, fail_time, out, calls = kernel.run_digital(
+        kernel_form(lib, controller.law),
+        kernel_surface(lib, controller.surface),
+        hardware,
+        controller._qd,
+        controller._vd,
+        controller._ad,
+        controller._decay,
+        np.ascontiguousarray(controller.memory, dtype=float),
+        disturbance,
+        noise_q,
+        noise_v,
+        x0,
+        controller.period,
+        bound,
+    )
+    if record is not None:
+        record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
+    if status != 0:
+        i = int(round(fail_time / controller.period))
+        raise _failure(status, trial_index, fail_time, out["q_true"][i], out["v_true"][i], bound, periods=i, hint=hint)
+    return KernelRun(_with_mu(controller.law, out), dict(calls))
+
+
+def _with_mu(law: LearningLaw, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``mu`` as :class:`KernelRun` documents it: NaN columns where ρ does not depend on μ."""
+    out = dict(arrays)
+    R = law.rho_matrix()
+    if R is not None and not law.rho_uses_mass:
+        out["mu"] = np.full((len(out["q"]), R.shape[0]), np.nan)
+    return out
+
+
+# -- failures: the one status → error map ------------------------------------------------------
+
+STATUS = {1: "diverged", 2: "M(q) − K singular", 3: "non-finite torque"}
+"""The kernel's non-zero statuses (0: the trial finished); :func:`_failure` maps each to its error."""
+
+
+def _failure(
+    status: int,
+    trial_index: int,
+    t_fail: float,
+    q: np.ndarray,
+    v: np.ndarray,
+    bound: float,
+    *,
+    periods: int | None = None,
+    hint: Callable[[], str] | None = None,
+) -> DivergenceError:
+    """The error for a kernel status (the only place the codes are read)."""
+    if status == 1:
+        return divergence_error(trial_index, t_fail, q, v, bound, periods=periods, why=hint() if hint else "")
+    if status == 2:
+        return singular_error(trial_index, t_fail)
+    if status == 3:
+        return torque_error(trial_index, t_fail)
+    return DivergenceError(
+        f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
+    )
+
+
+def divergence_error(
+    trial_index: int,
+    t_fail: float,
+    q: np.ndarray,
+    v: np.ndarray,
+    bound: float,
+    *,
+    periods: int | None = None,
+    why: str = "",
+) -> DivergenceError:
+    """Trial k left the bound (or turned non-finite) at t_fail [s]; ``periods`` given: in digital mode."""
+    where = "" if periods is None else " in digital mode"
+    when = "" if periods is None else f" ({periods} control periods)"
+    return DivergenceError(
+        f"trial {trial_index} diverged{where} at t = {t_fail:.6g} s{when}: max |q| = {np.abs(q).max():.3g} rad, "
+        f"max |q̇| = {np.abs(v).max():.3g} rad/s (bound {bound:g}; non-finite counts too){why}",
+        trial=trial_index,
+        time=float(t_fail),
+    )
+
+
+def singular_error(trial_index: int, t_fail: float, detail: str = "") -> DivergenceError:
+    """M(q) − K singular at t_fail [s] (the ideal mode's algebraic loop has no solution)."""
+    return DivergenceError(
+        f"trial {trial_index}: M(q) − K is singular (K the law's acceleration gain) at t = {t_fail:.6g} s{detail}",
+        trial=trial_index,
+        time=float(t_fail),
+    )
+
+
+def torque_error(trial_index: int, t_fail: float) -> DivergenceError:
+    """The controller's torque turned non-finite at t_fail [s]."""
+    return DivergenceError(
+        f"trial {trial_index}: the controller's torque turned non-finite at t = {t_fail:.6g} s",
+        trial=trial_index,
+        time=float(t_fail),
+    )

@@ -292,15 +292,8 @@ def stage_disturbance(
 def _diverged(
     controller: Controller, trial_index: int, periods: int, q: np.ndarray, v: np.ndarray, q0: np.ndarray, bound: float
 ) -> DivergenceError:
-    t_fail = periods * controller.period
     why = digital_instability(controller.law, controller.robot, q0, controller.period)
-    return DivergenceError(
-        f"trial {trial_index} diverged in digital mode at t = {t_fail:.6g} s ({periods} control periods): "
-        f"max |q| = {np.abs(q).max():.3g} rad, max |q̇| = {np.abs(v).max():.3g} rad/s "
-        f"(bound {bound:g}; non-finite counts too){why}",
-        trial=trial_index,
-        time=float(t_fail),
-    )
+    return kernel.divergence_error(trial_index, periods * controller.period, q, v, bound, periods=periods, why=why)
 
 
 def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot) -> str:
@@ -329,59 +322,24 @@ def run_digital_trial_compiled(
     trial_index: int = 1,
     record: dict[str, np.ndarray] | None = None,
 ) -> Trial:
-    """:func:`run_digital_trial` in the compiled kernel: the same trial, the controller's step in C++."""
+    """:func:`run_digital_trial` in the compiled kernel (:func:`pdtilc_pin.kernel.run_digital`): the same trial."""
     from .simulate import Trial, _rho_along
 
-    n, steps, tc = plant.nv, controller.grid.steps, controller.period
-    form = controller.law.form()
-    assert form is not None
-    x0 = np.ascontiguousarray(x0, dtype=float)
-    if x0.shape != (2 * n,):
-        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
-    sf = controller.surface
-    k = kernel.build_kernel(lib, controller.robot.model)
-    arrays = kernel.model_arrays(plant.model)
-    arrays.pop("njoints")
-    k.set_plant(**arrays)
-    status, fail_time, out = k.run_digital(
-        controller._qd,
-        controller._vd,
-        controller._ad,
-        controller._decay,
-        np.ascontiguousarray(controller.memory, dtype=float),
-        stage_disturbance(settings, noise, disturbance, steps, tc, n),
-        noise.q,
-        noise.v,
-        **form.matrices(),
-        model_term=form.model,
-        surface=(sf.c, sf.a, sf.b, sf.lam, sf.alpha, sf.eps),
+    steps, n = controller.grid.steps, plant.nv
+    out = kernel.run_digital(
+        lib,
+        controller,
+        plant.model,
+        settings,
+        noise_q=noise.q,
+        noise_v=noise.v,
         x0=x0,
-        steps=steps,
-        dt=tc,
-        substeps=settings.substeps,
-        sensor_delay=settings.sensor_delay,
-        actuator_delay=settings.actuator_delay,
-        encoder_step=2.0 * math.pi / settings.encoder_counts if settings.encoder_counts else 0.0,
-        filtered=controller.acceleration == "filtered",
-        beta=controller._beta,
-        limit=controller.torque_limit,
         bound=divergence_bound,
-    )
-    if record is not None:
-        record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
-    if status == 1:
-        i = int(round(fail_time / tc))
-        raise _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound)
-    if status == 3:
-        raise DivergenceError(
-            f"trial {trial_index}: the controller's torque turned non-finite at t = {fail_time:.6g} s",
-            trial=trial_index,
-            time=float(fail_time),
-        )
-    if status != 0:
-        raise DivergenceError(
-            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
-        )
-    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    rho = _rho_along(controller.law, out["mass"])
-    return Trial(t=controller.grid.times, rho=rho, x0=x0.copy(), s0=np.array(out["s0"]), **{m: out[m] for m in names})
+        disturbance=stage_disturbance(settings, noise, disturbance, steps, controller.period, n),
+        hint=lambda: digital_instability(controller.law, controller.robot, np.asarray(x0)[:n], controller.period),
+        trial_index=trial_index,
+        record=record,
+    ).arrays
+    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot", "s0")
+    rho = _rho_along(controller.law, None, out["mu"])
+    return Trial(t=controller.grid.times, rho=rho, x0=np.array(x0, dtype=float), **{m: out[m] for m in names})

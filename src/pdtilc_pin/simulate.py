@@ -28,8 +28,8 @@ import pinocchio as pin
 from . import kernel
 from .disturbance import check_state_disturbance, depends_on_state, sample_disturbance
 from .exceptions import DivergenceError, ParameterError, PdtilcWarning, ShapeError
-from .laws import FeedbackForm, LearningLaw, Signals
-from .laws.base import eigenvalues_minv_times, inverse_sqrt
+from .laws import LearningLaw, Signals
+from .laws.base import eigenvalues_minv_times
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
@@ -191,10 +191,8 @@ def simulate_trial(
     inputs = _StageInputs(half, qd, vd, ad, surface.decay(half), u_half, d_half, s0)
 
     lib, why_not = _compiled_engine(engine, robot, law, state_dist)
-    form = law.form()
-    if lib is not None and form is not None:
-        rho_matrix = law.rho_matrix()
-        out = _run_compiled(lib, robot, surface, form, rho_matrix, inputs, x0, grid, divergence_bound, trial_index)
+    if lib is not None and law.form() is not None:
+        out = _run_compiled(lib, robot, surface, law, inputs, x0, grid, divergence_bound, trial_index)
     else:
         if engine == "compiled":
             raise ParameterError(f"engine='compiled' cannot run this trial: {why_not}")
@@ -323,59 +321,39 @@ def _run_compiled(
     lib: Any,
     robot: Robot,
     surface: PredefinedTimeSurface,
-    form: FeedbackForm,
-    rho_matrix: np.ndarray | None,
+    law: LearningLaw,
     inputs: _StageInputs,
     x0: np.ndarray,
     grid: TimeGrid,
     bound: float,
     trial_index: int,
 ) -> dict[str, np.ndarray]:
-    """The trial in the compiled kernel; μ = eig(M⁻¹·R) at each sample comes back as ``mu``."""
+    """The trial in the compiled kernel (:func:`pdtilc_pin.kernel.run_ideal`); μ at each sample comes back as ``mu``."""
     assert inputs.disturbance is not None  # time-only: sampled up front (checked by _compiled_engine)
-    status, fail_time, out = kernel.build_kernel(lib, robot.model).run_ideal(
-        inputs.qd,
-        inputs.vd,
-        inputs.ad,
-        inputs.decay,
-        inputs.u_memory,
-        inputs.disturbance,
-        **form.matrices(),
-        model_term=form.model,
-        surface=(surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps),
+    return kernel.run_ideal(
+        lib,
+        robot.model,
+        law,
+        surface,
+        qd=inputs.qd,
+        vd=inputs.vd,
+        ad=inputs.ad,
+        decay=inputs.decay,
+        memory=inputs.u_memory,
+        disturbance=inputs.disturbance,
         x0=x0,
-        steps=grid.steps,
         dt=grid.dt,
         bound=bound,
-        rho_root=None if rho_matrix is None else inverse_sqrt(rho_matrix),
-    )
-    if status == 1:
-        i = int(round(fail_time / grid.dt))
-        raise _divergence(trial_index, fail_time, out["q"][i], out["v"][i], bound)
-    if status == 2:
-        raise _singular(trial_index, fail_time, "")
-    if status != 0:
-        raise DivergenceError(
-            f"trial {trial_index}: compiled kernel failed with status {status}", trial=trial_index, time=0.0
-        )
-    return dict(out)
+        trial_index=trial_index,
+    ).arrays
 
 
 def _singular(trial_index: int, t_fail: float, detail: str) -> DivergenceError:
-    return DivergenceError(
-        f"trial {trial_index}: M(q) − K is singular (K the law's acceleration gain) at t = {t_fail:.6g} s{detail}",
-        trial=trial_index,
-        time=float(t_fail),
-    )
+    return kernel.singular_error(trial_index, t_fail, detail)
 
 
 def _divergence(trial_index: int, t_fail: float, q: np.ndarray, v: np.ndarray, bound: float) -> DivergenceError:
-    return DivergenceError(
-        f"trial {trial_index} diverged at t = {t_fail:.6g} s: max |q| = {np.abs(q).max():.3g} rad, "
-        f"max |q̇| = {np.abs(v).max():.3g} rad/s (bound {bound:g}; non-finite counts too)",
-        trial=trial_index,
-        time=float(t_fail),
-    )
+    return kernel.divergence_error(trial_index, t_fail, q, v, bound)
 
 
 def _run_python(

@@ -270,6 +270,9 @@ class LearningLaw(ABC):
     """Name of the contraction factor :meth:`rho` (empty when the law has none)."""
     config_keys: ClassVar[dict[str, ParamSpec]] = {}
     """The law's config keys (besides ``type``) → what each accepts; read by the config parser."""
+    rho_uses_mass: ClassVar[bool] = True
+    """False when :meth:`contraction` is the same for every μ: the compiled kernel then never forms
+    M(q) and eig(M⁻¹·R) for ρ (it returns μ as NaN)."""
 
     def __init__(self, n: int, q_filter: QFilter | None = None) -> None:
         self._n = int(n)

@@ -85,6 +85,7 @@ class RealisablePTILC(LearningLaw):
     name = "realisable"
     summary = "realisable predefined-time ILC: PD on S in the trial, D-type learning on S between trials"
     rho_label = "ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹)"
+    rho_uses_mass = False  # |1 − γ| with M̂ = M (contraction)
     config_keys = {
         "Ks": GAIN,
         "Ka": GAIN,

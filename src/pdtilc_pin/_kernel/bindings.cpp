@@ -1,0 +1,261 @@
+// The Python binding of the trial engine (engine.hpp): pybind11 only, no Pinocchio header.
+//
+// Objects built once and handed to every trial: Kernel (the controller's model, and the plant
+// of the digital mode), Form (the law's feedback form and what its ρ needs), Surface, Hardware.
+// Every array argument is typed and shape-checked (a wrong one is a ValueError naming it), and
+// the GIL is released while a trial runs. kernel.py is the only caller.
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "engine.hpp"
+
+namespace py = pybind11;
+using pdtilc::Engine;
+using pdtilc::Form;
+using pdtilc::Hardware;
+using pdtilc::Mat;
+using pdtilc::Surface;
+using pdtilc::Vec;
+
+namespace {
+
+using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using IntArray = py::array_t<int, py::array::c_style | py::array::forcecast>;
+using RowMat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
+std::string shape_text(const std::vector<py::ssize_t>& shape) {
+  std::string s = "(";
+  for (size_t i = 0; i < shape.size(); ++i) s += std::to_string(shape[i]) + (i + 1 < shape.size() ? ", " : "");
+  return s + ")";
+}
+
+// A read-only view of a C-contiguous float64 array whose shape is checked against `shape`.
+template <class A>
+const typename A::value_type* checked(const A& a, std::vector<py::ssize_t> shape, const char* name) {
+  bool ok = a.ndim() == static_cast<py::ssize_t>(shape.size());
+  for (size_t i = 0; ok && i < shape.size(); ++i) ok = a.shape(i) == shape[i];
+  if (!ok) {
+    std::vector<py::ssize_t> got(a.shape(), a.shape() + a.ndim());
+    throw std::invalid_argument(std::string("kernel argument ") + name + " must have shape " + shape_text(shape) +
+                                ", got " + shape_text(got));
+  }
+  return a.data();
+}
+
+Mat matrix(const Array& a, py::ssize_t n, const char* name) {
+  return Eigen::Map<const RowMat>(checked(a, {n, n}, name), n, n);
+}
+
+pdtilc::ModelSpec spec_of(const IntArray& parents, const IntArray& types, const Array& axes, const Array& placements,
+                          const Array& inertias, const Array& gravity) {
+  pdtilc::ModelSpec s;
+  s.njoints = parents.ndim() == 1 ? parents.shape(0) : -1;
+  if (s.njoints < 1) throw std::invalid_argument("kernel argument parents must have shape (njoints,)");
+  s.parents = parents.data();
+  s.types = checked(types, {s.njoints}, "types");
+  s.axes = checked(axes, {s.njoints, 3}, "axes");
+  s.placements = checked(placements, {s.njoints, 12}, "placements");
+  s.inertias = checked(inertias, {s.njoints, 10}, "inertias");
+  s.gravity = checked(gravity, {3}, "gravity");
+  return s;
+}
+
+std::unique_ptr<Engine> make_kernel(const IntArray& parents, const IntArray& types, const Array& axes,
+                                    const Array& placements, const Array& inertias, const Array& gravity) {
+  return std::make_unique<Engine>(spec_of(parents, types, axes, placements, inertias, gravity));
+}
+
+void set_plant(Engine& e, const IntArray& parents, const IntArray& types, const Array& axes, const Array& placements,
+               const Array& inertias, const Array& gravity) {
+  e.set_plant(spec_of(parents, types, axes, placements, inertias, gravity));
+}
+
+Form make_form(const Array& Gs, const Array& Gr, const Array& Gp, const Array& Gd, const Array& K, const Array& Cp,
+               const Array& Cd, bool model, const py::object& rho_root) {
+  if (K.ndim() != 2) throw std::invalid_argument("kernel argument K must be an n×n matrix");
+  const py::ssize_t n = K.shape(0);
+  Mat root;
+  if (!rho_root.is_none()) root = matrix(rho_root.cast<Array>(), n, "rho_root");
+  return Form(matrix(Gs, n, "Gs"), matrix(Gr, n, "Gr"), matrix(Gp, n, "Gp"), matrix(Gd, n, "Gd"), matrix(K, n, "K"),
+              matrix(Cp, n, "Cp"), matrix(Cd, n, "Cd"), model, rho_root.is_none() ? nullptr : &root);
+}
+
+Hardware make_hardware(int substeps, int sensor_delay, int actuator_delay, double encoder_step, bool filtered,
+                       double beta, const Array& limit) {
+  if (substeps < 1 || sensor_delay < 0 || actuator_delay < 0)
+    throw std::invalid_argument("kernel arguments substeps must be >= 1 and the delays >= 0");
+  if (limit.ndim() != 1) throw std::invalid_argument("kernel argument limit must have shape (n,)");
+  Hardware hw;
+  hw.substeps = substeps;
+  hw.sensor_delay = sensor_delay;
+  hw.actuator_delay = actuator_delay;
+  hw.encoder_step = encoder_step;
+  hw.filtered = filtered;
+  hw.beta = beta;
+  hw.limit = Eigen::Map<const Vec>(limit.data(), limit.shape(0));
+  return hw;
+}
+
+// Zero-filled outputs: `count` arrays of rows × n, μ (rows × n, or rows × 0 when not measured), S0.
+struct Buffers {
+  std::vector<Array> arrays;
+  Array mu, s0;
+  pdtilc::Outputs out;
+  Buffers(int count, py::ssize_t rows, py::ssize_t n, bool mu_rows) : mu({rows, mu_rows ? n : 0}), s0({n}) {
+    for (int i = 0; i < count; ++i) {
+      arrays.emplace_back(Array({rows, n}));
+      double* p = arrays.back().mutable_data();
+      std::fill(p, p + rows * n, 0.0);
+      out.rows.push_back(p);
+    }
+    std::fill(mu.mutable_data(), mu.mutable_data() + rows * (mu_rows ? n : 0), 0.0);
+    out.mu = mu.mutable_data();
+    out.s0 = s0.mutable_data();
+  }
+  py::dict dict(const char* const* keys) const {
+    py::dict d;
+    for (size_t i = 0; i < arrays.size(); ++i) d[keys[i]] = arrays[i];
+    d["mu"] = mu;
+    d["s0"] = s0;
+    return d;
+  }
+};
+
+py::tuple result_tuple(const pdtilc::Result& r, py::dict arrays) {
+  py::dict calls;
+  calls["aba"] = r.aba;
+  calls["rnea"] = r.rnea;
+  calls["crba"] = r.crba;
+  calls["nle"] = r.nle;
+  calls["eig"] = r.eig;
+  calls["seconds"] = r.seconds;
+  return py::make_tuple(r.status, r.fail_time, arrays, calls);
+}
+
+void check_form(const Engine& e, const Form& f) {
+  if (f.n != e.nv())
+    throw std::invalid_argument("kernel argument form has " + std::to_string(f.n) + " joints; the model has " +
+                                std::to_string(e.nv()));
+}
+
+py::tuple run_ideal(Engine& e, const Form& f, const Surface& sf, const Array& qd, const Array& vd, const Array& ad,
+                    const Array& decay, const Array& memory, const Array& disturbance, const Array& x0, double dt,
+                    double bound) {
+  check_form(e, f);
+  const py::ssize_t n = e.nv();
+  if (qd.ndim() != 2 || qd.shape(0) < 3 || qd.shape(0) % 2 != 1)
+    throw std::invalid_argument("kernel argument qd must have 2·steps + 1 rows (steps >= 1), the half-step grid");
+  const py::ssize_t half = qd.shape(0), rows = (half - 1) / 2 + 1;
+  pdtilc::Inputs in;
+  in.steps = static_cast<int>(rows - 1);
+  in.dt = dt;
+  in.bound = bound;
+  in.qd = checked(qd, {half, n}, "qd");
+  in.vd = checked(vd, {half, n}, "vd");
+  in.ad = checked(ad, {half, n}, "ad");
+  in.decay = checked(decay, {half}, "decay");
+  in.memory = checked(memory, {half, n}, "memory");
+  in.disturbance = checked(disturbance, {half, n}, "disturbance");
+  in.x0 = checked(x0, {2 * n}, "x0");
+  Buffers buf(8, rows, n, f.measure_mu);
+  pdtilc::Result r;
+  {
+    py::gil_scoped_release release;
+    r = e.run_ideal(f, sf, in, buf.out);
+  }
+  static const char* const keys[] = {"q", "v", "qdd", "u", "e", "edot", "s", "sdot"};
+  return result_tuple(r, buf.dict(keys));
+}
+
+py::tuple run_digital(Engine& e, const Form& f, const Surface& sf, const Hardware& hw, const Array& qd,
+                      const Array& vd, const Array& ad, const Array& decay, const Array& memory,
+                      const Array& disturbance, const Array& noise_q, const Array& noise_v, const Array& x0,
+                      double dt, double bound) {
+  check_form(e, f);
+  const py::ssize_t n = e.nv();
+  if (hw.limit.size() != n) throw std::invalid_argument("kernel argument limit must have shape (" + std::to_string(n) + ")");
+  if (qd.ndim() != 2 || qd.shape(0) < 2) throw std::invalid_argument("kernel argument qd must have steps + 1 rows (steps >= 1)");
+  const py::ssize_t rows = qd.shape(0);
+  const py::ssize_t stages = 2 * (rows - 1) * hw.substeps + 1;
+  pdtilc::Inputs in;
+  in.steps = static_cast<int>(rows - 1);
+  in.dt = dt;
+  in.bound = bound;
+  in.qd = checked(qd, {rows, n}, "qd");
+  in.vd = checked(vd, {rows, n}, "vd");
+  in.ad = checked(ad, {rows, n}, "ad");
+  in.decay = checked(decay, {rows}, "decay");
+  in.memory = checked(memory, {rows, n}, "memory");
+  in.disturbance = checked(disturbance, {stages, n}, "disturbance");
+  in.noise_q = checked(noise_q, {rows, n}, "noise_q");
+  in.noise_v = checked(noise_v, {rows, n}, "noise_v");
+  in.x0 = checked(x0, {2 * n}, "x0");
+  Buffers buf(11, rows, n, f.measure_mu);
+  pdtilc::Result r;
+  {
+    py::gil_scoped_release release;
+    r = e.run_digital(f, sf, hw, in, buf.out);
+  }
+  static const char* const keys[] = {"q", "v", "qdd", "u", "e", "edot", "s", "sdot", "q_true", "v_true", "torque"};
+  return result_tuple(r, buf.dict(keys));
+}
+
+py::dict time_terms(Engine& e, const Array& q, const Array& v, long reps, int repeats) {
+  const py::ssize_t n = e.nv();
+  const double* qp = checked(q, {n}, "q");
+  const double* vp = checked(v, {n}, "v");
+  std::vector<std::pair<std::string, double>> terms;
+  {
+    py::gil_scoped_release release;
+    terms = e.time_terms(qp, vp, reps, repeats);
+  }
+  py::dict d;
+  for (const auto& t : terms) d[t.first.c_str()] = t.second;
+  return d;
+}
+
+double bare_calls(Engine& e, const Array& q, const Array& v, long reps) {
+  const py::ssize_t n = e.nv();
+  const double* qp = checked(q, {n}, "q");
+  const double* vp = checked(v, {n}, "v");
+  py::gil_scoped_release release;
+  return e.bare_calls(qp, vp, reps);
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_trial_kernel, m) {
+  m.doc() = "pdtilc_pin's compiled trial kernel (RK4 over Pinocchio's C++ API; kernel.py is its adapter)";
+  m.attr("API") = 2;  // kernel.py refuses a kernel built from another interface
+  py::class_<Form>(m, "Form", "A law's feedback form and what its ρ needs, built once per law")
+      .def(py::init(&make_form), py::arg("Gs"), py::arg("Gr"), py::arg("Gp"), py::arg("Gd"), py::arg("K"),
+           py::arg("Cp"), py::arg("Cd"), py::arg("model"), py::arg("rho_root") = py::none())
+      .def_readonly("n", &Form::n)
+      .def_readonly("model", &Form::model)
+      .def_readonly("measure_mu", &Form::measure_mu);
+  py::class_<Surface>(m, "Surface", "The predefined-time surface's constants")
+      .def(py::init<double, double, double, double, double, double>(), py::arg("c"), py::arg("a"), py::arg("b"),
+           py::arg("lam"), py::arg("alpha"), py::arg("eps"));
+  py::class_<Hardware>(m, "Hardware", "The digital mode's sensors, actuators and plant substeps")
+      .def(py::init(&make_hardware), py::arg("substeps"), py::arg("sensor_delay"), py::arg("actuator_delay"),
+           py::arg("encoder_step"), py::arg("filtered"), py::arg("beta"), py::arg("limit"));
+  py::class_<Engine>(m, "Kernel", "One model (and a plant), and the two trial loops")
+      .def(py::init(&make_kernel), py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
+           py::arg("inertias"), py::arg("gravity"))
+      .def_property_readonly("nv", &Engine::nv)
+      .def("set_plant", &set_plant, py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
+           py::arg("inertias"), py::arg("gravity"))
+      .def("run_ideal", &run_ideal, py::arg("form"), py::arg("surface"), py::arg("qd"), py::arg("vd"), py::arg("ad"),
+           py::arg("decay"), py::arg("memory"), py::arg("disturbance"), py::arg("x0"), py::arg("dt"),
+           py::arg("bound"))
+      .def("run_digital", &run_digital, py::arg("form"), py::arg("surface"), py::arg("hardware"), py::arg("qd"),
+           py::arg("vd"), py::arg("ad"), py::arg("decay"), py::arg("memory"), py::arg("disturbance"),
+           py::arg("noise_q"), py::arg("noise_v"), py::arg("x0"), py::arg("dt"), py::arg("bound"))
+      .def("time_terms", &time_terms, py::arg("q"), py::arg("v"), py::arg("reps"), py::arg("repeats") = 5)
+      .def("bare_calls", &bare_calls, py::arg("q"), py::arg("v"), py::arg("reps"));
+}
