@@ -1,6 +1,7 @@
 """Speed of the simulator against the bare Pinocchio calls it needs, measured in one run.
 
     python benchmarks/bench_speed.py [--json benchmarks/results.json] [--quick] [--update-readme]
+    python benchmarks/bench_speed.py --laws-only [--json PATH]  # the per-law floor table alone
     python benchmarks/bench_speed.py --readme-only     # rewrite the README's block from the JSON
 
 For two_link, UR5 and Panda: the cost of one controlled RK4 stage of the real
@@ -9,6 +10,15 @@ calls one stage needs (crba + nonLinearEffects, called from Python, and from C++
 and their ratio; the wall time of the full ``pdtilc paper`` (both cases, 20 trials of
 20 s), of one 20 s trial of UR5 and of Panda; the peak memory of a 10-trial paper
 run; batched Monte Carlo trials per second against B. Prints a table, writes JSON.
+
+Per law of the registry and robot (``"laws"``): the stage against its own floor
+(``"ratio_vs_floor"``, goal ≤ :data:`GOAL`), the bare C++ cost of the Pinocchio algorithms that
+stage cannot avoid — ABA (the plant's forward dynamics), + one RNEA for a law whose feedback
+uses the model, + crba at the samples where ρ is measured (one stage in four) — each timed in
+C++ by the kernel's ``time_terms`` in the same process, right after the stage; beside it
+``"ratio_vs_cpp"`` against crba + nonLinearEffects, the C++ loop's own share (``"loop_us"``, the
+rest is the Python adapter: sampling the reference, allocating the outputs, ρ), and the
+digital mode's period against its floor (4·substeps plant ABAs + RNEA + crba as above).
 
 The README's speed section is generated from the JSON (:func:`readme_block`, between the
 markers below), and ``tests/test_docs.py`` checks that it still is.
@@ -34,7 +44,13 @@ from pdtilc_pin import kernel
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import build_experiment
 from pdtilc_pin.batch import run_ilc_batch
+from pdtilc_pin.exceptions import DivergenceError
+from pdtilc_pin.laws import LAWS
+from pdtilc_pin.sampled import DigitalSettings
 from pdtilc_pin.simulate import TimeGrid, simulate_trial
+
+GOAL = 1.3
+"""Every law's stage should cost at most this times its floor (issue: one C++ loop)."""
 
 
 def best_of(fn, repeats: int) -> float:
@@ -63,6 +79,129 @@ def bare_cpp_call(robot: p.Robot, q: np.ndarray, v: np.ndarray, calls: int = 200
     """Seconds per crba + nonLinearEffects pair inside the kernel (no Python in the loop)."""
     compiled = kernel.build_kernel(kernel.load_kernel(), robot.model)
     return best_of(lambda: compiled.bare_calls(q, v, calls), 5) / calls
+
+
+def cpp_terms(robot: p.Robot, q: np.ndarray, v: np.ndarray, reps: int = 20000) -> dict[str, float]:
+    """Seconds per call, timed in C++ (best of 5): aba, rnea, crba, nle, crba_nle, mu (crba + eigenvalues)."""
+    compiled = kernel.build_kernel(kernel.load_kernel(), robot.model)
+    return dict(compiled.time_terms(q, v, reps, 5))
+
+
+def measures_mu(law) -> bool:
+    """True when the law's ρ is a function of μ = eig(M⁻¹·R): the kernel forms M at every sample."""
+    return law.rho_matrix() is not None and law.rho_uses_mass
+
+
+def stage_floor(terms: dict[str, float], law, steps: int) -> float:
+    """Seconds a stage of this law cannot go below: ABA, + RNEA (model-based), + crba at the samples (ρ needs M)."""
+    form = law.form()
+    floor = terms["aba"] + (terms["rnea"] if form.model else 0.0)
+    return floor + (terms["crba"] * (steps + 1) / (4 * steps) if measures_mu(law) else 0.0)
+
+
+def _timed_calls(fn) -> tuple[float, dict[str, float]]:
+    """(wall time [s], the kernel's calls of its last trial) of one call of fn."""
+    seen: list[dict[str, float]] = []
+    real = {name: getattr(kernel, name) for name in ("run_ideal", "run_digital")}
+
+    def spy(name: str):
+        def run(*args, **kwargs):
+            result = real[name](*args, **kwargs)
+            seen.append(result.calls)
+            return result
+
+        return run
+
+    for name in real:
+        setattr(kernel, name, spy(name))
+    try:
+        t0 = time.perf_counter()
+        fn()
+        wall = time.perf_counter() - t0
+    finally:
+        for name, fn_ in real.items():
+            setattr(kernel, name, fn_)
+    return wall, seen[-1]
+
+
+def law_costs(robot_name: str, law_name: str, duration: float) -> dict[str, object]:
+    """One law on one robot: its ideal stage and digital period against their floors, in this process."""
+    doc = {"robot": {"source": robot_name}, "law": {"type": law_name}, "run": {"duration": duration}}
+    if robot_name == "two_link":
+        doc["reference"] = {"preset": "paper"}
+    exp = build_experiment(parse_config(doc))
+    robot, law = exp.robot, exp.law
+    grid = TimeGrid(duration, 1e-3)
+    x0 = exp.initial_states[0]
+
+    def trial(**kw):
+        return simulate_trial(robot, exp.reference, exp.surface, law, x0, None, grid, engine="compiled", **kw)
+
+    runs = [_timed_calls(trial) for _ in range(5)]
+    wall, calls = min(runs, key=lambda r: r[0])
+    stages = 4 * grid.steps
+    stage = wall / stages
+    terms = cpp_terms(robot, robot.neutral() + 0.1, np.full(robot.nv, 0.3))
+    floor = stage_floor(terms, law, grid.steps)
+    loop, mu = calls["seconds"] / stages, calls["mu_seconds"] / stages
+    algorithms = terms["aba"] + (terms["rnea"] if law.form().model else 0.0)
+    entry: dict[str, object] = {
+        "stage_us": stage * 1e6,
+        "loop_us": loop * 1e6,
+        "floor_us": floor * 1e6,
+        "ratio_vs_floor": stage / floor,
+        "ratio_vs_cpp": stage / terms["crba_nle"],
+        # Where a stage's time goes [µs]: the algorithms of the floor but crba (timed apart), crba + μ at the
+        # samples (measured inside the trial), the rest of the C++ loop, and Python around the kernel.
+        "split_us": {
+            "aba_rnea": algorithms * 1e6,
+            "crba_and_mu": mu * 1e6,
+            "loop_rest": (loop - mu - algorithms) * 1e6,
+            "python": (stage - loop) * 1e6,
+        },
+        "calls_per_stage": {k: calls[k] / stages for k in ("aba", "rnea", "crba", "eig")},
+        "terms_us": {k: v * 1e6 for k, v in terms.items()},
+    }
+    settings = DigitalSettings()
+    try:
+        runs = [_timed_calls(lambda: trial(digital=settings)) for _ in range(3)]
+    except DivergenceError as err:  # the paper's law cannot run sampled (docs/digital.md)
+        entry["digital"] = {"refused": str(err).split(";")[0]}
+        return entry
+    wall, calls = min(runs, key=lambda r: r[0])
+    period = wall / grid.steps
+    dfloor = 4 * settings.substeps * terms["aba"] + (terms["rnea"] if law.form().model else 0.0)
+    dfloor += terms["crba"] if measures_mu(law) else 0.0
+    entry["digital"] = {
+        "period_us": period * 1e6,
+        "loop_us": calls["seconds"] / grid.steps * 1e6,
+        "floor_us": dfloor * 1e6,
+        "ratio_vs_floor": period / dfloor,
+    }
+    return entry
+
+
+def laws_table(duration: float) -> dict[str, dict[str, object]]:
+    """law_costs for every robot and law, printed as it goes."""
+    out: dict[str, dict[str, object]] = {}
+    print(
+        f"{'robot':<9} {'law':<16} {'stage':>8} {'C++ loop':>8} {'floor':>8} {'vs floor':>8} {'vs crba+nle':>11} "
+        f"{'digital vs floor':>16}"
+    )
+    for robot_name in ("two_link", "ur5", "panda"):
+        out[robot_name] = {}
+        for law_name in LAWS:
+            e = law_costs(robot_name, law_name, duration)
+            out[robot_name][law_name] = e
+            d = e["digital"]
+            shown = f"{d['ratio_vs_floor']:.2f}" if "ratio_vs_floor" in d else "refused"
+            print(
+                f"{robot_name:<9} {law_name:<16} {e['stage_us']:>5.2f} µs {e['loop_us']:>5.2f} µs "
+                f"{e['floor_us']:>5.2f} µs {e['ratio_vs_floor']:>8.2f} {e['ratio_vs_cpp']:>11.2f} {shown:>16}"
+            )
+    worst = max(e["ratio_vs_floor"] for r in out.values() for e in r.values())
+    print(f"worst ratio_vs_floor: {worst:.2f} (goal ≤ {GOAL})")
+    return out
 
 
 def experiment_for(name: str):
@@ -167,6 +306,20 @@ def readme_block(report: dict) -> str:
             f"| {_us(r['bare_pinocchio_python_us'])} | {_us(r['bare_pinocchio_cpp_us'])} | **{r['ratio']:.2f}** "
             f"| {r['trial_20s_s']:.3f} s |"
         )
+    laws = report.get("laws")
+    if laws:
+        robots = list(laws)
+        lines += [
+            "",
+            f"Every law's compiled stage against its floor (ABA, + RNEA for a model-based law, + crba at the samples "
+            f"where ρ needs M, each timed in C++ in the same run; goal ≤ {GOAL:g}), and against crba + nle in C++:",
+            "",
+            "| law | " + " | ".join(robots) + " |",
+            "|---|" + "---|" * len(robots),
+        ]
+        for law in laws[robots[0]]:
+            cells = [f"{laws[r][law]['ratio_vs_floor']:.2f} ({laws[r][law]['ratio_vs_cpp']:.2f})" for r in robots]
+            lines.append(f"| {law} | " + " | ".join(cells) + " |")
     paper = report["paper"]
     two = report["robots"]["two_link"]
     numpy_paper = two["stage_numpy_us"] * 1e-6 * 4 * 20000 * 20
@@ -216,6 +369,10 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="shorter runs (a rough table in seconds)")
     parser.add_argument("--update-readme", action="store_true", help="rewrite the README's speed block from the JSON")
     parser.add_argument("--readme-only", action="store_true", help="only rewrite the README block from the JSON")
+    parser.add_argument(
+        "--laws-only", action="store_true", help='only the per-law floor table, merged into the JSON as "laws"'
+    )
+    parser.add_argument("--law-duration", type=float, default=4.0, help="trial length of the per-law timings [s]")
     args = parser.parse_args()
     json_path = args.json or (None if args.quick else "benchmarks/results.json")
     if args.readme_only:
@@ -224,6 +381,15 @@ def main() -> int:
         return 0
     if kernel.kernel_status() != "compiled":
         print(f"warning: {kernel.kernel_status()}; only the numpy engine is measured", file=sys.stderr)
+    if args.laws_only:
+        path = Path(args.json or "benchmarks/results.json")
+        report = json.loads(path.read_text()) if path.is_file() else {}
+        report["laws"] = laws_table(args.law_duration)
+        path.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote the laws of {path}")
+        if args.update_readme:
+            update_readme(report)
+        return 0
     duration = 2.0 if args.quick else 20.0
     report: dict[str, object] = {
         "machine": {
@@ -240,12 +406,17 @@ def main() -> int:
         f"{'bare pin (C++)':>15} {'ratio':>6} {'numpy ratio':>11} {'20 s trial':>10}"
     )
     for name in ("two_link", "ur5", "panda"):
-        robot, *_ = experiment_for(name)
+        robot, _, _, law = experiment_for(name)
         q = robot.neutral() + 0.1
         v = np.full(robot.nv, 0.3)
         py_call = bare_python_call(robot, q, v)
         cpp_call = bare_cpp_call(robot, q, v) if kernel.kernel_status() == "compiled" else float("nan")
         compiled = stage_cost(name, "compiled", duration) if kernel.kernel_status() == "compiled" else float("nan")
+        floor = (
+            stage_floor(cpp_terms(robot, q, v), law, int(round(duration / 1e-3)))
+            if kernel.kernel_status() == "compiled"
+            else float("nan")
+        )
         numpy_stage = stage_cost(name, "python", min(duration, 2.0))
         trial = one_trial_time(name) if not args.quick else compiled * 4 * 20000
         entry = {
@@ -256,6 +427,8 @@ def main() -> int:
             "bare_pinocchio_cpp_us": cpp_call * 1e6,
             "ratio": compiled / py_call,
             "ratio_vs_cpp": compiled / cpp_call,
+            "floor_us": floor * 1e6,
+            "ratio_vs_floor": compiled / floor,
             "ratio_numpy": numpy_stage / py_call,
             "trial_20s_s": trial,
         }
@@ -277,6 +450,9 @@ def main() -> int:
         "traced_peak_mib": traced,
     }
     report["batch_trials_per_s"] = {str(k): v for k, v in rates.items()}
+    if kernel.kernel_status() == "compiled":
+        print()
+        report["laws"] = laws_table(min(duration, args.law_duration))
     shown_wall = f"{wall:.2f} s wall" if wall is not None else "wall time not measured (--quick)"
     print(
         f"\npdtilc paper (both cases, 20 trials of 20 s, figures and report): {shown_wall}; "

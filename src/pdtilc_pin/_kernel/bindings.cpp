@@ -134,6 +134,7 @@ py::tuple result_tuple(const pdtilc::Result& r, py::dict arrays) {
   calls["nle"] = r.nle;
   calls["eig"] = r.eig;
   calls["seconds"] = r.seconds;
+  calls["mu_seconds"] = r.mu_seconds;
   return py::make_tuple(r.status, r.fail_time, arrays, calls);
 }
 

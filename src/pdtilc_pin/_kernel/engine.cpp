@@ -49,8 +49,10 @@ using Clock = std::chrono::steady_clock;
 enum JointCode { RX = 0, RY = 1, RZ = 2, RU = 3, PX = 4, PY = 5, PZ = 6, PU = 7 };
 
 // The library's instantiations (no template of Pinocchio's algorithms is compiled here).
+// ABA in the world convention: the same q̈ as the local one (to 1e-14, pin.aba's default, which the
+// numpy engine calls) and measured 1–15 % faster on the shipped arms (time_terms: aba, aba_world).
 const Vec& call_aba(const Model& m, Data& d, const CRef& q, const CRef& v, const CRef& tau) {
-  return pinocchio::aba(m, d, q, v, tau);
+  return pinocchio::aba(m, d, q, v, tau, pinocchio::Convention::WORLD);
 }
 const Vec& call_rnea(const Model& m, Data& d, const CRef& q, const CRef& v, const CRef& a) {
   return pinocchio::rnea(m, d, q, v, a);
@@ -144,9 +146,18 @@ inline void feedback(const Form& f, const double* memory, const double* ad, cons
   }
 }
 
-// μ = eig(M⁻¹·R) at q into mu (n values, ascending), as 1/eig(L·M·L), L = R^(−1/2).
-inline void measure_mu(const Form& f, const Model& model, Data& data, const Vec& q, double* mu, Work& w,
-                       Result& calls) {
+inline void eigen_mu(const Form& f, const Model& model, Data& data, const Vec& q, double* mu, Work& w,
+                     Result& calls);
+
+// μ = eig(M⁻¹·R) at q into mu (n values, ascending), as 1/eig(L·M·L), L = R^(−1/2); its time into calls.mu_seconds.
+void measure_mu(const Form& f, const Model& model, Data& data, const Vec& q, double* mu, Work& w, Result& calls) {
+  const auto t0 = Clock::now();
+  eigen_mu(f, model, data, q, mu, w, calls);
+  calls.mu_seconds += std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+inline void eigen_mu(const Form& f, const Model& model, Data& data, const Vec& q, double* mu, Work& w,
+                     Result& calls) {
   const Mat& M = call_crba(model, data, q);
   ++calls.crba;
   const int n = f.n;
@@ -471,7 +482,12 @@ std::vector<std::pair<std::string, double>> Engine::time_terms(const double* q_i
     return top;
   };
   std::vector<std::pair<std::string, double>> out;
-  out.emplace_back("aba", best([&] { sink += call_aba(m.solve_model, m.solve_data, q, v, tau)[0]; }));
+  out.emplace_back("aba_local", best([&] {
+                     sink += pinocchio::aba(m.solve_model, m.solve_data, CRef(q), CRef(v), CRef(tau),
+                                            pinocchio::Convention::LOCAL)[0];
+                   }));
+  out.emplace_back("aba_world", best([&] { sink += call_aba(m.solve_model, m.solve_data, q, v, tau)[0]; }));
+  out.emplace_back("aba", std::min(out[0].second, out[1].second));  // the floor: the faster of the two
   out.emplace_back("rnea", best([&] { sink += call_rnea(m.model, m.data, q, v, a)[0]; }));
   out.emplace_back("crba", best([&] { sink += call_crba(m.model, m.data, q)(0, 0); }));
   out.emplace_back("nle", best([&] { sink += call_nle(m.model, m.data, q, v)[0]; }));
