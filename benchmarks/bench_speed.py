@@ -19,6 +19,8 @@ C++ by the kernel's ``time_terms`` in the same process, right after the stage; b
 ``"ratio_vs_cpp"`` against crba + nonLinearEffects, the C++ loop's own share (``"loop_us"``, the
 rest is the Python adapter: sampling the reference, allocating the outputs, ρ), and the
 digital mode's period against its floor (4·substeps plant ABAs + RNEA + crba as above).
+Stage costs and floors are CPU time (best of several runs), so that other processes on a shared
+machine do not enter them; the trial and paper wall times and the batch rates are wall time.
 
 The README's speed section is generated from the JSON (:func:`readme_block`, between the
 markers below), and ``tests/test_docs.py`` checks that it still is.
@@ -53,13 +55,18 @@ GOAL = 1.3
 """Every law's stage should cost at most this times its floor (issue: one C++ loop)."""
 
 
-def best_of(fn, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls [s] (the least disturbed by other load)."""
+def best_of(fn, repeats: int, clock=time.process_time) -> float:
+    """Smallest time of ``repeats`` calls [s] (the least disturbed by other load).
+
+    CPU time of the process by default: on a shared machine the time spent waiting for a core is
+    not counted (the kernel's C++ timers count their thread's CPU time too); pass
+    ``time.perf_counter`` for wall time.
+    """
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return min(times)
 
 
@@ -100,7 +107,7 @@ def stage_floor(terms: dict[str, float], law, steps: int) -> float:
 
 
 def _timed_calls(fn) -> tuple[float, dict[str, float]]:
-    """(wall time [s], the kernel's calls of its last trial) of one call of fn."""
+    """(CPU time [s], the kernel's calls of its last trial) of one call of fn."""
     seen: list[dict[str, float]] = []
     real = {name: getattr(kernel, name) for name in ("run_ideal", "run_digital")}
 
@@ -115,13 +122,13 @@ def _timed_calls(fn) -> tuple[float, dict[str, float]]:
     for name in real:
         setattr(kernel, name, spy(name))
     try:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        wall = time.perf_counter() - t0
+        spent = time.process_time() - t0
     finally:
         for name, fn_ in real.items():
             setattr(kernel, name, fn_)
-    return wall, seen[-1]
+    return spent, seen[-1]
 
 
 def law_costs(robot_name: str, law_name: str, duration: float) -> dict[str, object]:
@@ -138,9 +145,9 @@ def law_costs(robot_name: str, law_name: str, duration: float) -> dict[str, obje
         return simulate_trial(robot, exp.reference, exp.surface, law, x0, None, grid, engine="compiled", **kw)
 
     runs = [_timed_calls(trial) for _ in range(5)]
-    wall, calls = min(runs, key=lambda r: r[0])
+    spent, calls = min(runs, key=lambda r: r[0])
     stages = 4 * grid.steps
-    stage = wall / stages
+    stage = spent / stages
     terms = cpp_terms(robot, robot.neutral() + 0.1, np.full(robot.nv, 0.3))
     floor = stage_floor(terms, law, grid.steps)
     loop, mu = calls["seconds"] / stages, calls["mu_seconds"] / stages
@@ -168,8 +175,8 @@ def law_costs(robot_name: str, law_name: str, duration: float) -> dict[str, obje
     except DivergenceError as err:  # the paper's law cannot run sampled (docs/digital.md)
         entry["digital"] = {"refused": str(err).split(";")[0]}
         return entry
-    wall, calls = min(runs, key=lambda r: r[0])
-    period = wall / grid.steps
+    spent, calls = min(runs, key=lambda r: r[0])
+    period = spent / grid.steps
     dfloor = 4 * settings.substeps * terms["aba"] + (terms["rnea"] if law.form().model else 0.0)
     dfloor += terms["crba"] if measures_mu(law) else 0.0
     entry["digital"] = {
@@ -264,7 +271,8 @@ def peak_memory_mib() -> tuple[float, float, float]:
 def one_trial_time(name: str) -> float:
     robot, ref, surface, law = experiment_for(name)
     x0 = np.concatenate([robot.neutral() + 0.05, np.zeros(robot.nv)])
-    return best_of(lambda: simulate_trial(robot, ref, surface, law, x0, None, TimeGrid(20.0, 1e-3)), 3)
+    trial = lambda: simulate_trial(robot, ref, surface, law, x0, None, TimeGrid(20.0, 1e-3))  # noqa: E731
+    return best_of(trial, 3, time.perf_counter)
 
 
 def batch_rates(sizes: list[int], trials: int, duration: float, repeats: int = 2) -> dict[int, float]:
@@ -278,7 +286,7 @@ def batch_rates(sizes: list[int], trials: int, duration: float, repeats: int = 2
     rates = {}
     for b in sizes:
         run = lambda: run_ilc_batch(robot, ref, surface, law, seeds=list(range(b)), trials=trials, duration=duration)  # noqa: E731,B023
-        rates[b] = b * trials / best_of(run, repeats)
+        rates[b] = b * trials / best_of(run, repeats, time.perf_counter)
     return rates
 
 

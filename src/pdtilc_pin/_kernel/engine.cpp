@@ -29,6 +29,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <ctime>
 #include <limits>
 #include <stdexcept>
 
@@ -213,7 +214,13 @@ inline int rk4_step(Vec& q, Vec& v, double h, RK4& b, Accel&& accel) {
   return 0;
 }
 
-double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+// CPU time of the calling thread [s]: what a benchmark on a shared machine can compare (the time
+// the thread waits for a core while other processes run is not counted).
+double thread_seconds() {
+  timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return static_cast<double>(ts.tv_sec) + 1e-9 * static_cast<double>(ts.tv_nsec);
+}
 
 }  // namespace
 
@@ -269,7 +276,7 @@ void Engine::set_plant(const ModelSpec& plant) {
 }
 
 Result Engine::run_ideal(const Form& f, const Surface& sf, const Inputs& in, const Outputs& o) {
-  const auto t0 = Clock::now();
+  const double t0 = thread_seconds();
   Impl& m = *impl_;
   const int n = m.model.nv, steps = in.steps;
   const double dt = in.dt;
@@ -354,12 +361,12 @@ Result Engine::run_ideal(const Form& f, const Surface& sf, const Inputs& in, con
       break;
     }
   }
-  r.seconds = seconds_since(t0);
+  r.seconds = thread_seconds() - t0;
   return r;
 }
 
 Result Engine::run_digital(const Form& f, const Surface& sf, const Hardware& hw, const Inputs& in, const Outputs& o) {
-  const auto t0 = Clock::now();
+  const double t0 = thread_seconds();
   Impl& m = *impl_;
   const Model& plant_model = m.plant();
   Data& plant_data = *m.plant_data;
@@ -456,7 +463,7 @@ Result Engine::run_digital(const Form& f, const Surface& sf, const Hardware& hw,
       break;
     }
   }
-  r.seconds = seconds_since(t0);
+  r.seconds = thread_seconds() - t0;
   return r;
 }
 
@@ -472,12 +479,12 @@ std::vector<std::pair<std::string, double>> Engine::time_terms(const double* q_i
   auto best = [&](auto&& body) {
     double top = std::numeric_limits<double>::infinity();
     for (int k = 0; k < repeats; ++k) {
-      const auto t0 = Clock::now();
+      const double t0 = thread_seconds();
       for (long i = 0; i < reps; ++i) {
         q[0] += 1e-12;
         body();
       }
-      top = std::min(top, seconds_since(t0) / static_cast<double>(reps));
+      top = std::min(top, (thread_seconds() - t0) / static_cast<double>(reps));
     }
     return top;
   };

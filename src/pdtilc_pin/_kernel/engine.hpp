@@ -96,8 +96,8 @@ struct Result {
   int status = 0;
   double fail_time = 0.0;
   long aba = 0, rnea = 0, crba = 0, nle = 0, eig = 0;
-  double seconds = 0.0;     // the loop's own wall time
-  double mu_seconds = 0.0;  // of which forming M and μ at the samples
+  double seconds = 0.0;     // the loop's own CPU time (its thread's)
+  double mu_seconds = 0.0;  // of which forming M and μ at the samples (wall clock, summed per sample)
 };
 
 class Engine {
@@ -120,7 +120,7 @@ class Engine {
   Result run_digital(const Form& form, const Surface& surface, const Hardware& hw, const Inputs& in,
                      const Outputs& out);
 
-  // Seconds per call of each algorithm a stage may need, best of `repeats` runs of `reps` calls,
+  // CPU seconds per call of each algorithm a stage may need, best of `repeats` runs of `reps` calls,
   // at (q, v): aba_local, aba_world, aba (the faster: the floor), rnea, crba, nle, crba_nle, mu (crba + μ).
   std::vector<std::pair<std::string, double>> time_terms(const double* q, const double* v, long reps,
                                                           int repeats);
