@@ -150,22 +150,24 @@ def law_costs(robot_name: str, law_name: str, duration: float) -> dict[str, obje
     stage = spent / stages
     terms = cpp_terms(robot, robot.neutral() + 0.1, np.full(robot.nv, 0.3))
     floor = stage_floor(terms, law, grid.steps)
-    loop, mu = calls["seconds"] / stages, calls["mu_seconds"] / stages
+    loop = calls["seconds"] / stages
     algorithms = terms["aba"] + (terms["rnea"] if law.form().model else 0.0)
+    mu = terms["mu"] * calls["crba"] / stages  # crba + eigenvalues at the samples, from the C++ timer
     entry: dict[str, object] = {
         "stage_us": stage * 1e6,
         "loop_us": loop * 1e6,
         "floor_us": floor * 1e6,
         "ratio_vs_floor": stage / floor,
         "ratio_vs_cpp": stage / terms["crba_nle"],
-        # Where a stage's time goes [µs]: the algorithms of the floor but crba (timed apart), crba + μ at the
-        # samples (measured inside the trial), the rest of the C++ loop, and Python around the kernel.
+        # Where a stage's time goes [µs]: ABA (+ RNEA), crba + μ at the samples (their C++ timings times the
+        # calls the trial made), the rest of the C++ loop, and Python around the kernel (stage − loop).
         "split_us": {
             "aba_rnea": algorithms * 1e6,
             "crba_and_mu": mu * 1e6,
             "loop_rest": (loop - mu - algorithms) * 1e6,
             "python": (stage - loop) * 1e6,
         },
+        "trial_s": duration,
         "calls_per_stage": {k: calls[k] / stages for k in ("aba", "rnea", "crba", "eig")},
         "terms_us": {k: v * 1e6 for k, v in terms.items()},
     }
@@ -320,7 +322,8 @@ def readme_block(report: dict) -> str:
         lines += [
             "",
             f"Every law's compiled stage against its floor (ABA, + RNEA for a model-based law, + crba at the samples "
-            f"where ρ needs M, each timed in C++ in the same run; goal ≤ {GOAL:g}), and against crba + nle in C++:",
+            f"where ρ needs M, each timed in C++ in the same run; goal ≤ {GOAL:g}), and in brackets against crba + nle "
+            f"in C++ (CPU time, {laws[robots[0]][next(iter(laws[robots[0]]))]['trial_s']:g} s trials):",
             "",
             "| law | " + " | ".join(robots) + " |",
             "|---|" + "---|" * len(robots),
@@ -380,7 +383,9 @@ def main() -> int:
     parser.add_argument(
         "--laws-only", action="store_true", help='only the per-law floor table, merged into the JSON as "laws"'
     )
-    parser.add_argument("--law-duration", type=float, default=4.0, help="trial length of the per-law timings [s]")
+    parser.add_argument(
+        "--law-duration", type=float, default=10.0, help="trial length of the per-law timings [s] (config default)"
+    )
     args = parser.parse_args()
     json_path = args.json or (None if args.quick else "benchmarks/results.json")
     if args.readme_only:

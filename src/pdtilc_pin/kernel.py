@@ -203,7 +203,7 @@ class KernelRun:
             (``rho_uses_mass = False``), samples × 0 for a law without ρ.
         calls: how many times the trial called each Pinocchio algorithm (``aba``, ``rnea``,
             ``crba``, ``nle``) and the eigenvalue solver (``eig``; n = 2 uses a closed form), and
-            ``seconds``, the C++ loop's own wall time.
+            ``seconds``, the C++ loop's own CPU time (``mu_seconds``: the wall time of crba + μ in it).
 
     """
 
