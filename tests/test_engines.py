@@ -219,7 +219,8 @@ def test_the_kernel_forms_m_only_where_rho_needs_it(name, monkeypatch):
 
 @requires_kernel
 def test_the_digital_kernel_forms_m_only_where_rho_needs_it(monkeypatch):
-    """Digital mode, realisable law (ρ = |1 − γ| whatever M): 4·substeps plant ABAs a period, one RNEA a sample, no crba."""
+    """Digital mode, realisable law (ρ = |1 − γ| whatever M): 4·substeps plant ABAs a period, one RNEA a
+    sample, no crba."""
     from pdtilc_pin.sampled import DigitalSettings
 
     robot = p.load_robot("two_link")
@@ -237,3 +238,23 @@ def test_the_digital_kernel_forms_m_only_where_rho_needs_it(monkeypatch):
     assert calls["crba"] == calls["eig"] == 0
     np.testing.assert_array_equal(tc.rho, np.full(grid.steps + 1, abs(1.0 - law.gamma)))
     np.testing.assert_array_equal(tc.rho, tp.rho)
+
+
+@requires_kernel
+def test_full_gain_matrices_take_the_general_routes():
+    """Full (non-diagonal) H1, H2: the kernel's full-matrix gains, the crba + LU algebraic loop and a full
+    L = H2^(−1/2) for μ agree with the numpy engine (the shipped laws all have diagonal gains)."""
+    robot = p.load_robot("ur5")
+    n = robot.nv
+    top = max(np.linalg.eigvalsh(robot.mass_matrix(robot.neutral() + 0.1 * k)).max() for k in range(3))
+    coupling = np.eye(n) + 0.2 * (np.eye(n, k=1) + np.eye(n, k=-1))  # symmetric positive definite
+    law = p.PDTypeILC(20.0 * top * coupling, 10.0 * top * coupling)
+    ref = p.SinusoidReference(amplitude=np.full(n, 0.3), omega=np.linspace(1.0, 2.0, n), offset=0.1)
+    surface = p.PredefinedTimeSurface(Ts=0.2, alpha=50.0, eps=1e-4)
+    x0 = np.concatenate([np.full(n, 0.2), np.full(n, -0.3)])
+    grid = TimeGrid(0.05, 1e-3)
+    tc = simulate_trial(robot, ref, surface, law, x0, None, grid, engine="compiled")
+    tp = simulate_trial(robot, ref, surface, law, x0, None, grid, engine="python")
+    for field in p.Trial.ARRAYS:
+        a, b = getattr(tc, field), getattr(tp, field)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field)
