@@ -359,7 +359,8 @@ def readme_block(report: dict) -> str:
             else ""
         )
         + ".",
-        f"- Measured with Python {m['python']}, Pinocchio {m['pinocchio']}, {m['cores']} cores, kernel {m['kernel']}.",
+        f"- Measured with Python {m['python']}, Pinocchio {m['pinocchio']}, {m['cores']} cores, kernel {m['kernel']}"
+        + ("; stage costs in CPU time, the trial, paper and batch figures in wall time." if laws else "."),
         END,
     ]
     return "\n".join(lines)
