@@ -1,6 +1,7 @@
 """Speed of the simulator against the bare Pinocchio calls it needs, measured in one run.
 
     python benchmarks/bench_speed.py [--json benchmarks/results.json] [--quick] [--update-readme]
+    python benchmarks/bench_speed.py --laws-only [--json PATH]  # the per-law floor table alone
     python benchmarks/bench_speed.py --readme-only     # rewrite the README's block from the JSON
 
 For two_link, UR5 and Panda: the cost of one controlled RK4 stage of the real
@@ -9,6 +10,17 @@ calls one stage needs (crba + nonLinearEffects, called from Python, and from C++
 and their ratio; the wall time of the full ``pdtilc paper`` (both cases, 20 trials of
 20 s), of one 20 s trial of UR5 and of Panda; the peak memory of a 10-trial paper
 run; batched Monte Carlo trials per second against B. Prints a table, writes JSON.
+
+Per law of the registry and robot (``"laws"``): the stage against its own floor
+(``"ratio_vs_floor"``, goal ≤ :data:`GOAL`), the bare C++ cost of the Pinocchio algorithms that
+stage cannot avoid — ABA (the plant's forward dynamics), + one RNEA for a law whose feedback
+uses the model, + crba at the samples where ρ is measured (one stage in four) — each timed in
+C++ by the kernel's ``time_terms`` in the same process, right after the stage; beside it
+``"ratio_vs_cpp"`` against crba + nonLinearEffects, the C++ loop's own share (``"loop_us"``, the
+rest is the Python adapter: sampling the reference, allocating the outputs, ρ), and the
+digital mode's period against its floor (4·substeps plant ABAs + RNEA + crba as above).
+Stage costs and floors are CPU time (best of several runs), so that other processes on a shared
+machine do not enter them; the trial and paper wall times and the batch rates are wall time.
 
 The README's speed section is generated from the JSON (:func:`readme_block`, between the
 markers below), and ``tests/test_docs.py`` checks that it still is.
@@ -34,16 +46,26 @@ from pdtilc_pin import kernel
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import build_experiment
 from pdtilc_pin.batch import run_ilc_batch
-from pdtilc_pin.sim import TimeGrid, simulate_trial
+from pdtilc_pin.exceptions import DivergenceError
+from pdtilc_pin.laws import LAWS
+from pdtilc_pin.sim import DigitalSettings, TimeGrid, simulate_trial
+
+GOAL = 1.3
+"""Every law's stage should cost at most this times its floor (issue: one C++ loop)."""
 
 
-def best_of(fn, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls [s] (the least disturbed by other load)."""
+def best_of(fn, repeats: int, clock=time.process_time) -> float:
+    """Smallest time of ``repeats`` calls [s] (the least disturbed by other load).
+
+    CPU time of the process by default: on a shared machine the time spent waiting for a core is
+    not counted (the kernel's C++ timers count their thread's CPU time too); pass
+    ``time.perf_counter`` for wall time.
+    """
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return min(times)
 
 
@@ -63,6 +85,131 @@ def bare_cpp_call(robot: p.Robot, q: np.ndarray, v: np.ndarray, calls: int = 200
     """Seconds per crba + nonLinearEffects pair inside the kernel (no Python in the loop)."""
     compiled = kernel.build_kernel(kernel.load_kernel(), robot.model)
     return best_of(lambda: compiled.bare_calls(q, v, calls), 5) / calls
+
+
+def cpp_terms(robot: p.Robot, q: np.ndarray, v: np.ndarray, reps: int = 20000) -> dict[str, float]:
+    """Seconds per call, timed in C++ (best of 5): aba, rnea, crba, nle, crba_nle, mu (crba + eigenvalues)."""
+    compiled = kernel.build_kernel(kernel.load_kernel(), robot.model)
+    return dict(compiled.time_terms(q, v, reps, 5))
+
+
+def measures_mu(law) -> bool:
+    """True when the law's ρ is a function of μ = eig(M⁻¹·R): the kernel forms M at every sample."""
+    return law.rho_matrix() is not None and law.rho_uses_mass
+
+
+def stage_floor(terms: dict[str, float], law, steps: int) -> float:
+    """Seconds a stage of this law cannot go below: ABA, + RNEA (model-based), + crba at the samples (ρ needs M)."""
+    form = law.form()
+    floor = terms["aba"] + (terms["rnea"] if form.model else 0.0)
+    return floor + (terms["crba"] * (steps + 1) / (4 * steps) if measures_mu(law) else 0.0)
+
+
+def _timed_calls(fn) -> tuple[float, dict[str, float]]:
+    """(CPU time [s], the kernel's calls of its last trial) of one call of fn."""
+    seen: list[dict[str, float]] = []
+    real = {name: getattr(kernel, name) for name in ("run_ideal", "run_digital")}
+
+    def spy(name: str):
+        def run(*args, **kwargs):
+            result = real[name](*args, **kwargs)
+            seen.append(result.calls)
+            return result
+
+        return run
+
+    for name in real:
+        setattr(kernel, name, spy(name))
+    try:
+        t0 = time.process_time()
+        fn()
+        spent = time.process_time() - t0
+    finally:
+        for name, fn_ in real.items():
+            setattr(kernel, name, fn_)
+    return spent, seen[-1]
+
+
+def law_costs(robot_name: str, law_name: str, duration: float) -> dict[str, object]:
+    """One law on one robot: its ideal stage and digital period against their floors, in this process."""
+    doc = {"robot": {"source": robot_name}, "law": {"type": law_name}, "run": {"duration": duration}}
+    if robot_name == "two_link":
+        doc["reference"] = {"preset": "paper"}
+    exp = build_experiment(parse_config(doc))
+    robot, law = exp.robot, exp.law
+    grid = TimeGrid(duration, 1e-3)
+    x0 = exp.initial_states[0]
+
+    def trial(**kw):
+        return simulate_trial(robot, exp.reference, exp.surface, law, x0, None, grid, engine="compiled", **kw)
+
+    runs = [_timed_calls(trial) for _ in range(5)]
+    spent, calls = min(runs, key=lambda r: r[0])
+    stages = 4 * grid.steps
+    stage = spent / stages
+    terms = cpp_terms(robot, robot.neutral() + 0.1, np.full(robot.nv, 0.3))
+    floor = stage_floor(terms, law, grid.steps)
+    loop = calls["seconds"] / stages
+    algorithms = terms["aba"] + (terms["rnea"] if law.form().model else 0.0)
+    mu = terms["mu"] * calls["crba"] / stages  # crba + eigenvalues at the samples, from the C++ timer
+    entry: dict[str, object] = {
+        "stage_us": stage * 1e6,
+        "loop_us": loop * 1e6,
+        "floor_us": floor * 1e6,
+        "ratio_vs_floor": stage / floor,
+        "ratio_vs_cpp": stage / terms["crba_nle"],
+        # Where a stage's time goes [µs]: ABA (+ RNEA), crba + μ at the samples (their C++ timings times the
+        # calls the trial made), the rest of the C++ loop, and Python around the kernel (stage − loop).
+        "split_us": {
+            "aba_rnea": algorithms * 1e6,
+            "crba_and_mu": mu * 1e6,
+            "loop_rest": (loop - mu - algorithms) * 1e6,
+            "python": (stage - loop) * 1e6,
+        },
+        "trial_s": duration,
+        "calls_per_stage": {k: calls[k] / stages for k in ("aba", "rnea", "crba", "eig")},
+        "terms_us": {k: v * 1e6 for k, v in terms.items()},
+    }
+    settings = DigitalSettings()
+    try:
+        runs = [_timed_calls(lambda: trial(digital=settings)) for _ in range(3)]
+    except DivergenceError as err:  # the paper's law cannot run sampled (docs/digital.md)
+        entry["digital"] = {"refused": str(err).split(";")[0]}
+        return entry
+    spent, calls = min(runs, key=lambda r: r[0])
+    period = spent / grid.steps
+    dfloor = 4 * settings.substeps * terms["aba"] + (terms["rnea"] if law.form().model else 0.0)
+    dfloor += terms["crba"] if measures_mu(law) else 0.0
+    entry["digital"] = {
+        "period_us": period * 1e6,
+        "loop_us": calls["seconds"] / grid.steps * 1e6,
+        "floor_us": dfloor * 1e6,
+        "ratio_vs_floor": period / dfloor,
+    }
+    return entry
+
+
+def laws_table(duration: float) -> dict[str, dict[str, object]]:
+    """law_costs for every robot and law, printed as it goes."""
+    out: dict[str, dict[str, object]] = {}
+    print(
+        f"{'robot':<9} {'law':<16} {'stage':>8} {'C++ loop':>8} {'floor':>8} {'vs floor':>8} {'vs crba+nle':>11} "
+        f"{'digital vs floor':>16}"
+    )
+    for robot_name in ("two_link", "ur5", "panda"):
+        out[robot_name] = {}
+        for law_name in LAWS:
+            e = law_costs(robot_name, law_name, duration)
+            out[robot_name][law_name] = e
+            d = e["digital"]
+            shown = f"{d['ratio_vs_floor']:.2f}" if "ratio_vs_floor" in d else "refused"
+            print(
+                f"{robot_name:<9} {law_name:<16} {e['stage_us']:>5.2f} µs {e['loop_us']:>5.2f} µs "
+                f"{e['floor_us']:>5.2f} µs {e['ratio_vs_floor']:>8.2f} {e['ratio_vs_cpp']:>11.2f} {shown:>16}"
+            )
+    worst = max(e["ratio_vs_floor"] for r in out.values() for e in r.values())
+    print(f"worst ratio_vs_floor: {worst:.2f} (goal ≤ {GOAL})")
+    return out
 
 
 def experiment_for(name: str):
@@ -125,7 +272,8 @@ def peak_memory_mib() -> tuple[float, float, float]:
 def one_trial_time(name: str) -> float:
     robot, ref, surface, law = experiment_for(name)
     x0 = np.concatenate([robot.neutral() + 0.05, np.zeros(robot.nv)])
-    return best_of(lambda: simulate_trial(robot, ref, surface, law, x0, None, TimeGrid(20.0, 1e-3)), 3)
+    trial = lambda: simulate_trial(robot, ref, surface, law, x0, None, TimeGrid(20.0, 1e-3))  # noqa: E731
+    return best_of(trial, 3, time.perf_counter)
 
 
 def batch_rates(sizes: list[int], trials: int, duration: float, repeats: int = 2) -> dict[int, float]:
@@ -139,7 +287,7 @@ def batch_rates(sizes: list[int], trials: int, duration: float, repeats: int = 2
     rates = {}
     for b in sizes:
         run = lambda: run_ilc_batch(robot, ref, surface, law, seeds=list(range(b)), trials=trials, duration=duration)  # noqa: E731,B023
-        rates[b] = b * trials / best_of(run, repeats)
+        rates[b] = b * trials / best_of(run, repeats, time.perf_counter)
     return rates
 
 
@@ -167,6 +315,21 @@ def readme_block(report: dict) -> str:
             f"| {_us(r['bare_pinocchio_python_us'])} | {_us(r['bare_pinocchio_cpp_us'])} | **{r['ratio']:.2f}** "
             f"| {r['trial_20s_s']:.3f} s |"
         )
+    laws = report.get("laws")
+    if laws:
+        robots = list(laws)
+        lines += [
+            "",
+            f"Every law's compiled stage against its floor (ABA, + RNEA for a model-based law, + crba at the samples "
+            f"where ρ needs M, each timed in C++ in the same run; goal ≤ {GOAL:g}), and in brackets against crba + nle "
+            f"in C++ (CPU time, {laws[robots[0]][next(iter(laws[robots[0]]))]['trial_s']:g} s trials):",
+            "",
+            "| law | " + " | ".join(robots) + " |",
+            "|---|" + "---|" * len(robots),
+        ]
+        for law in laws[robots[0]]:
+            cells = [f"{laws[r][law]['ratio_vs_floor']:.2f} ({laws[r][law]['ratio_vs_cpp']:.2f})" for r in robots]
+            lines.append(f"| {law} | " + " | ".join(cells) + " |")
     paper = report["paper"]
     two = report["robots"]["two_link"]
     numpy_paper = two["stage_numpy_us"] * 1e-6 * 4 * 20000 * 20
@@ -195,7 +358,8 @@ def readme_block(report: dict) -> str:
             else ""
         )
         + ".",
-        f"- Measured with Python {m['python']}, Pinocchio {m['pinocchio']}, {m['cores']} cores, kernel {m['kernel']}.",
+        f"- Measured with Python {m['python']}, Pinocchio {m['pinocchio']}, {m['cores']} cores, kernel {m['kernel']}"
+        + ("; stage costs in CPU time, the trial, paper and batch figures in wall time." if laws else "."),
         END,
     ]
     return "\n".join(lines)
@@ -216,6 +380,12 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="shorter runs (a rough table in seconds)")
     parser.add_argument("--update-readme", action="store_true", help="rewrite the README's speed block from the JSON")
     parser.add_argument("--readme-only", action="store_true", help="only rewrite the README block from the JSON")
+    parser.add_argument(
+        "--laws-only", action="store_true", help='only the per-law floor table, merged into the JSON as "laws"'
+    )
+    parser.add_argument(
+        "--law-duration", type=float, default=10.0, help="trial length of the per-law timings [s] (config default)"
+    )
     args = parser.parse_args()
     json_path = args.json or (None if args.quick else "benchmarks/results.json")
     if args.readme_only:
@@ -224,6 +394,15 @@ def main() -> int:
         return 0
     if kernel.kernel_status() != "compiled":
         print(f"warning: {kernel.kernel_status()}; only the numpy engine is measured", file=sys.stderr)
+    if args.laws_only:
+        path = Path(args.json or "benchmarks/results.json")
+        report = json.loads(path.read_text()) if path.is_file() else {}
+        report["laws"] = laws_table(args.law_duration)
+        path.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"wrote the laws of {path}")
+        if args.update_readme:
+            update_readme(report)
+        return 0
     duration = 2.0 if args.quick else 20.0
     report: dict[str, object] = {
         "machine": {
@@ -240,12 +419,17 @@ def main() -> int:
         f"{'bare pin (C++)':>15} {'ratio':>6} {'numpy ratio':>11} {'20 s trial':>10}"
     )
     for name in ("two_link", "ur5", "panda"):
-        robot, *_ = experiment_for(name)
+        robot, _, _, law = experiment_for(name)
         q = robot.neutral() + 0.1
         v = np.full(robot.nv, 0.3)
         py_call = bare_python_call(robot, q, v)
         cpp_call = bare_cpp_call(robot, q, v) if kernel.kernel_status() == "compiled" else float("nan")
         compiled = stage_cost(name, "compiled", duration) if kernel.kernel_status() == "compiled" else float("nan")
+        floor = (
+            stage_floor(cpp_terms(robot, q, v), law, int(round(duration / 1e-3)))
+            if kernel.kernel_status() == "compiled"
+            else float("nan")
+        )
         numpy_stage = stage_cost(name, "python", min(duration, 2.0))
         trial = one_trial_time(name) if not args.quick else compiled * 4 * 20000
         entry = {
@@ -256,6 +440,8 @@ def main() -> int:
             "bare_pinocchio_cpp_us": cpp_call * 1e6,
             "ratio": compiled / py_call,
             "ratio_vs_cpp": compiled / cpp_call,
+            "floor_us": floor * 1e6,
+            "ratio_vs_floor": compiled / floor,
             "ratio_numpy": numpy_stage / py_call,
             "trial_20s_s": trial,
         }
@@ -277,6 +463,9 @@ def main() -> int:
         "traced_peak_mib": traced,
     }
     report["batch_trials_per_s"] = {str(k): v for k, v in rates.items()}
+    if kernel.kernel_status() == "compiled":
+        print()
+        report["laws"] = laws_table(min(duration, args.law_duration))
     shown_wall = f"{wall:.2f} s wall" if wall is not None else "wall time not measured (--quick)"
     print(
         f"\npdtilc paper (both cases, 20 trials of 20 s, figures and report): {shown_wall}; "

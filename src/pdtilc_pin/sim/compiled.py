@@ -16,8 +16,7 @@ from ..laws.base import inverse_sqrt
 from ..robot import Robot
 from ..surface import PredefinedTimeSurface
 from ..trial import TimeGrid, Trial
-from .digital import DigitalSettings, TrialNoise, _diverged, stage_disturbance
-from .errors import _divergence, status_error
+from .digital import DigitalSettings, TrialNoise, digital_instability, stage_disturbance
 from .ideal import _StageInputs
 
 
@@ -25,38 +24,31 @@ def _run_compiled(
     lib: Any,
     robot: Robot,
     surface: PredefinedTimeSurface,
-    form: FeedbackForm,
-    rho_matrix: np.ndarray | None,
+    law: LearningLaw,
     inputs: _StageInputs,
     x0: np.ndarray,
     grid: TimeGrid,
     bound: float,
     trial_index: int,
 ) -> dict[str, np.ndarray]:
-    """The trial in the compiled kernel; μ = eig(M⁻¹·R) at each sample comes back as ``mu``."""
+    """The trial in the compiled kernel (:func:`pdtilc_pin.kernel.run_ideal`); μ at each sample comes back as ``mu``."""
     assert inputs.disturbance is not None  # time-only: sampled up front (checked by _compiled_engine)
-    status, fail_time, out = kernel.build_kernel(lib, robot.model).run_ideal(
-        inputs.qd,
-        inputs.vd,
-        inputs.ad,
-        inputs.decay,
-        inputs.u_memory,
-        inputs.disturbance,
-        **form.matrices(),
-        model_term=form.model,
-        surface=(surface.c, surface.a, surface.b, surface.lam, surface.alpha, surface.eps),
+    return kernel.run_ideal(
+        lib,
+        robot.model,
+        law,
+        surface,
+        qd=inputs.qd,
+        vd=inputs.vd,
+        ad=inputs.ad,
+        decay=inputs.decay,
+        memory=inputs.u_memory,
+        disturbance=inputs.disturbance,
         x0=x0,
-        steps=grid.steps,
         dt=grid.dt,
         bound=bound,
-        rho_root=None if rho_matrix is None else inverse_sqrt(rho_matrix),
-    )
-    if status != 0:
-        i = int(round(fail_time / grid.dt))
-        raise status_error(
-            status, trial_index, fail_time, lambda: _divergence(trial_index, fail_time, out["q"][i], out["v"][i], bound)
-        )
-    return dict(out)
+        trial_index=trial_index,
+    ).arrays
 
 
 def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot) -> str:
@@ -85,52 +77,22 @@ def run_digital_trial_compiled(
     trial_index: int = 1,
     record: dict[str, np.ndarray] | None = None,
 ) -> Trial:
-    """:func:`run_digital_trial` in the compiled kernel: the same trial, the controller's step in C++."""
-    n, steps, tc = plant.nv, controller.grid.steps, controller.period
-    form = controller.law.form()
-    assert form is not None
-    x0 = np.ascontiguousarray(x0, dtype=float)
-    if x0.shape != (2 * n,):
-        raise ShapeError(f"initial state must have shape ({2 * n},) (q then v), got shape {x0.shape}")
-    sf = controller.surface
-    k = kernel.build_kernel(lib, controller.robot.model)
-    arrays = kernel.model_arrays(plant.model)
-    arrays.pop("njoints")
-    k.set_plant(**arrays)
-    status, fail_time, out = k.run_digital(
-        controller._qd,
-        controller._vd,
-        controller._ad,
-        controller._decay,
-        np.ascontiguousarray(controller.memory, dtype=float),
-        stage_disturbance(settings, noise, disturbance, steps, tc, n),
-        noise.q,
-        noise.v,
-        **form.matrices(),
-        model_term=form.model,
-        surface=(sf.c, sf.a, sf.b, sf.lam, sf.alpha, sf.eps),
+    """:func:`run_digital_trial` in the compiled kernel (:func:`pdtilc_pin.kernel.run_digital`): the same trial."""
+    steps, n = controller.grid.steps, plant.nv
+    out = kernel.run_digital(
+        lib,
+        controller,
+        plant.model,
+        settings,
+        noise_q=noise.q,
+        noise_v=noise.v,
         x0=x0,
-        steps=steps,
-        dt=tc,
-        substeps=settings.substeps,
-        sensor_delay=settings.sensor_delay,
-        actuator_delay=settings.actuator_delay,
-        encoder_step=2.0 * math.pi / settings.encoder_counts if settings.encoder_counts else 0.0,
-        filtered=controller.acceleration == "filtered",
-        beta=controller._beta,
-        limit=controller.torque_limit,
         bound=divergence_bound,
-    )
-    if record is not None:
-        record.update(q=out["q_true"], v=out["v_true"], torque=out["torque"])
-    if status != 0:
-        i = int(round(fail_time / tc))
-        raise status_error(
-            status,
-            trial_index,
-            fail_time,
-            lambda: _diverged(controller, trial_index, i, out["q_true"][i], out["v_true"][i], x0[:n], divergence_bound),
-        )
-    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot")
-    rho = _rho_along(controller.law, out["mass"])
-    return Trial(t=controller.grid.times, rho=rho, x0=x0.copy(), s0=np.array(out["s0"]), **{m: out[m] for m in names})
+        disturbance=stage_disturbance(settings, noise, disturbance, steps, controller.period, n),
+        hint=lambda: digital_instability(controller.law, controller.robot, np.asarray(x0)[:n], controller.period),
+        trial_index=trial_index,
+        record=record,
+    ).arrays
+    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot", "s0")
+    rho = _rho_along(controller.law, None, out["mu"])
+    return Trial(t=controller.grid.times, rho=rho, x0=np.array(x0, dtype=float), **{m: out[m] for m in names})

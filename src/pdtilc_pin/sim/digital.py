@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .. import kernel
 from ..controller import DEFAULT_CUTOFF_HZ, Controller
 from ..disturbance import depends_on_state, sample_disturbance
 from ..exceptions import DivergenceError, ParameterError, ShapeError
@@ -269,12 +270,5 @@ def stage_disturbance(
 def _diverged(
     controller: Controller, trial_index: int, periods: int, q: np.ndarray, v: np.ndarray, q0: np.ndarray, bound: float
 ) -> DivergenceError:
-    t_fail = periods * controller.period
     why = digital_instability(controller.law, controller.robot, q0, controller.period)
-    return DivergenceError(
-        f"trial {trial_index} diverged in digital mode at t = {t_fail:.6g} s ({periods} control periods): "
-        f"max |q| = {np.abs(q).max():.3g} rad, max |q̇| = {np.abs(v).max():.3g} rad/s "
-        f"(bound {bound:g}; non-finite counts too){why}",
-        trial=trial_index,
-        time=float(t_fail),
-    )
+    return kernel.divergence_error(trial_index, periods * controller.period, q, v, bound, periods=periods, why=why)

@@ -127,10 +127,8 @@ def run_trial(
     inputs = _StageInputs(half, qd, vd, ad, surface.decay(half), u_half, d_half, s0)
 
     lib, why_not = _compiled_engine(engine, robot, law, state_dist)
-    form = law.form()
-    if lib is not None and form is not None:
-        rho_matrix = law.rho_matrix()
-        out = _run_compiled(lib, robot, surface, form, rho_matrix, inputs, x0, grid, divergence_bound, trial_index)
+    if lib is not None and law.form() is not None:
+        out = _run_compiled(lib, robot, surface, law, inputs, x0, grid, divergence_bound, trial_index)
     else:
         if engine == "compiled":
             raise ParameterError(f"engine='compiled' cannot run this trial: {why_not}")
