@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -10,9 +9,7 @@ import numpy as np
 
 from .. import kernel
 from ..controller import Controller, _rho_along
-from ..exceptions import ShapeError
-from ..laws import FeedbackForm, LearningLaw
-from ..laws.base import inverse_sqrt
+from ..laws import LearningLaw
 from ..robot import Robot
 from ..surface import PredefinedTimeSurface
 from ..trial import TimeGrid, Trial

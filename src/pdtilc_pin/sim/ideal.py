@@ -94,7 +94,7 @@ def _run_python(
             assert d_half is not None  # sampled up front for a time-only disturbance
             dist = d_half[j]
         if solve_model is not None:
-            qdd = pin.aba(solve_model, solve_data, q, v, u0 + dist).copy()
+            qdd = pin.aba(solve_model, solve_data, q, v, u0 + dist, pin.Convention.WORLD).copy()
         else:
             qdd = np.linalg.solve(m - K, u0 + dist - h)
         return qdd, u0 + K @ qdd, e, ed, s, rest + qdd, m

@@ -105,13 +105,13 @@ class PinocchioPlant:
         def advance(q: np.ndarray, v: np.ndarray, tau: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             for s in range(sub):
                 k = 2 * s
-                a1 = pin.aba(model, data, q, v, tau + d[k])
+                a1 = pin.aba(model, data, q, v, tau + d[k], pin.Convention.WORLD)
                 v2 = v + 0.5 * h * a1
-                a2 = pin.aba(model, data, q + 0.5 * h * v, v2, tau + d[k + 1])
+                a2 = pin.aba(model, data, q + 0.5 * h * v, v2, tau + d[k + 1], pin.Convention.WORLD)
                 v3 = v + 0.5 * h * a2
-                a3 = pin.aba(model, data, q + 0.5 * h * v2, v3, tau + d[k + 1])
+                a3 = pin.aba(model, data, q + 0.5 * h * v2, v3, tau + d[k + 1], pin.Convention.WORLD)
                 v4 = v + h * a3
-                a4 = pin.aba(model, data, q + h * v3, v4, tau + d[k + 2])
+                a4 = pin.aba(model, data, q + h * v3, v4, tau + d[k + 2], pin.Convention.WORLD)
                 q = q + h / 6.0 * (v + 2.0 * v2 + 2.0 * v3 + v4)
                 v = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             return q, v
