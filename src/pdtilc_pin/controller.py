@@ -38,7 +38,7 @@ import pinocchio as pin
 
 from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
 from .laws import LearningLaw, Signals
-from .laws.base import eigenvalues_minv_times
+from .laws.base import TrialModel, eigenvalues_minv_times
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
@@ -105,6 +105,9 @@ class Controller:
         self._decay = surface.decay(t)
         self._data = robot.model.createData()
         self._K = np.asarray(law.acceleration_gain, dtype=float)
+        if law.needs_linearisation and law.trial_model is None:  # a real robot's loop: its model, digital
+            qd, vd, _ = sample_reference(reference, self.grid.half_times, n)
+            law.bind(TrialModel(robot, self.grid, qd, vd, "digital"))
         self.memory = np.zeros((self.samples, n))
         self.trials = 0
         self._log: dict[str, np.ndarray] | None = None

@@ -166,3 +166,14 @@ class MissingInertiaError(RobotLoadError, ValueError):
 
 class MissingDependencyError(PdtilcError, ImportError):
     """An optional extra that a setting needs is not installed (the message names the pip command)."""
+
+
+class LinearisationError(PdtilcError, ArithmeticError):
+    """The linearisation of a finished trial turned non-finite: names the trial and the sample.
+
+    ``partial`` holds the finished trials when the learning loop raised it.
+    """
+
+    def __init__(self, message: str, *, sample: int, trial: int | None = None, partial: object = None) -> None:
+        super().__init__(message)
+        self.sample, self.trial, self.partial = sample, trial, partial

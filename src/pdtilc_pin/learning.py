@@ -25,12 +25,15 @@ from .exceptions import (
     ConvergenceConditionWarning,
     DisturbanceError,
     DivergenceError,
+    LinearisationError,
     ParameterError,
     ResumeError,
     ShapeError,
 )
 from .laws import LearningLaw
+from .laws.base import TrialModel
 from .metrics import DEFAULT_SETTLE_TOL, DEFAULT_TRANSIENT_S, trial_metrics
+from .references import sample_reference
 from .results import ILCResult
 from .robot import Robot, joint_ranges, velocity_limits
 from .sim import TrialSetup, run_trial
@@ -223,6 +226,8 @@ def run_setup(
         result.meta["digital"] = setup.digital.to_dict()
         result.meta["plant_mass"] = setup.true_plant.total_mass
         result.meta["plant"] = setup.true_plant.name
+    if law.needs_linearisation:
+        law.bind(_trial_model(setup))
     memory = np.zeros((grid.steps + 1, n))
     first = 1
     if resume is not None:
@@ -255,10 +260,31 @@ def run_setup(
                 stacklevel=3,
             )
         result.append(trial, metrics)
-        memory = law.next_memory(memory, trial)
+        try:
+            memory = law.next_memory(memory, trial)
+        except LinearisationError as err:  # the finished trials are kept
+            raise LinearisationError(f"trial {k}: {err}", sample=err.sample, trial=k, partial=result) from err
         if progress:
             progress(k, int(trials), result)
     return result
+
+
+def _trial_model(setup: TrialSetup) -> TrialModel:
+    """What a model-based law linearises with: the controller's model, q_d, the grid, how the trial is simulated."""
+    qd, vd, _ = sample_reference(setup.reference, setup.grid.half_times, setup.robot.nv)
+    digital = setup.digital
+    if digital is None:
+        return TrialModel(setup.robot, setup.grid, qd, vd, "ideal")
+    return TrialModel(
+        setup.robot,
+        setup.grid,
+        qd,
+        vd,
+        "digital",
+        substeps=digital.substeps,
+        sensor_delay=digital.sensor_delay,
+        actuator_delay=digital.actuator_delay,
+    )
 
 
 _RESUME_META = ("robot", "joint_names", "surface", "law", "dt", "duration", "reference", "disturbance")

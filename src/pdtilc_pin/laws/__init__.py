@@ -1,8 +1,9 @@
 """Learning laws: one module per law, one registry (name → class) read by config, CLI, reports, tests.
 
 Shipped: ``paper`` (:class:`PDTypeILC`), ``arimoto`` (:class:`ArimotoILC`), ``pd``
-(:class:`PDFeedback`), ``computed_torque`` (:class:`ComputedTorque`). A user's law joins the
-registry with :func:`register_law`.
+(:class:`PDFeedback`), ``computed_torque`` (:class:`ComputedTorque`), ``realisable``
+(:class:`RealisablePTILC`), ``gradient`` (:class:`GradientILC`), ``norm_optimal``
+(:class:`NormOptimalILC`). A user's law joins the registry with :func:`register_law`.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from ..exceptions import ConfigError
 from .arimoto import ArimotoILC
 from .base import FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
 from .computed_torque import ComputedTorque
+from .model_based import GradientILC, NormOptimalILC
 from .paper import PDTypeILC
 from .pd import PDFeedback
 from .realisable import RealisablePTILC
@@ -23,8 +25,10 @@ __all__ = [
     "ArimotoILC",
     "ComputedTorque",
     "FeedbackForm",
+    "GradientILC",
     "LawContext",
     "LearningLaw",
+    "NormOptimalILC",
     "PDFeedback",
     "PDTypeILC",
     "QFilter",
@@ -37,7 +41,8 @@ __all__ = [
 ]
 
 LAWS: dict[str, type[LearningLaw]] = {
-    cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC)
+    cls.name: cls
+    for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC, GradientILC, NormOptimalILC)
 }
 """The registry: ``[law] type`` → law class."""
 

@@ -38,7 +38,7 @@ from ..exceptions import ConfigError, ParameterError, PdtilcError, ShapeError
 
 if TYPE_CHECKING:
     from ..robot import Robot
-    from ..trial import Trial
+    from ..trial import TimeGrid, Trial
 
 __all__ = [
     "FeedbackForm",
@@ -48,6 +48,7 @@ __all__ = [
     "Params",
     "QFilter",
     "Signals",
+    "TrialModel",
     "eigenvalues_minv_times",
     "gain_matrix",
     "inverse_sqrt",
@@ -252,6 +253,45 @@ class LawContext:
         return np.array([self.robot.mass_matrix(q) for q in self.configurations])
 
 
+TRIAL_MODES = ("ideal", "digital")
+"""How a trial was simulated, for :class:`TrialModel` (the same names as ``sim.MODES``)."""
+
+
+@dataclass(frozen=True, eq=False)
+class TrialModel:
+    """What a law that linearises the finished trial needs besides the trial: given by :meth:`LearningLaw.bind`.
+
+    Attributes:
+        robot: the controller's (nominal) model; grid: the trial's sample grid.
+        qd, vd: the reference q_d, q̇_d on the grid's half-step times (2N + 1 rows × n) [rad, rad/s].
+        mode: ``"ideal"`` (RK4 at dt, the memory interpolated inside a step) or ``"digital"`` (the torque
+            held over the control period, the plant integrated with ``substeps`` RK4 steps per period).
+        substeps: RK4 steps per period of the digital mode's model (the simulation's own number; a real
+            robot's controller uses the default 2).
+        sensor_delay, actuator_delay: the digital mode's delays [samples, periods].
+
+    """
+
+    robot: Robot
+    grid: TimeGrid
+    qd: np.ndarray
+    vd: np.ndarray
+    mode: str = "ideal"
+    substeps: int = 2
+    sensor_delay: int = 0
+    actuator_delay: int = 0
+
+    def __post_init__(self) -> None:
+        if self.mode not in TRIAL_MODES:
+            raise ParameterError(f"trial mode must be one of {TRIAL_MODES}, got {self.mode!r}")
+        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or self.substeps < 1:
+            raise ParameterError(f"substeps must be an integer >= 1, got {self.substeps!r}")
+        rows = (2 * self.grid.steps + 1, self.robot.nv)
+        if np.shape(self.qd) != rows or np.shape(self.vd) != rows:
+            raise ShapeError(f"the reference of a TrialModel must be {rows} on the half-step grid, got "
+                             f"{np.shape(self.qd)} and {np.shape(self.vd)}")
+
+
 class LearningLaw(ABC):
     """Base class of every learning law (and of the non-learning baselines).
 
@@ -270,10 +310,18 @@ class LearningLaw(ABC):
     """Name of the contraction factor :meth:`rho` (empty when the law has none)."""
     config_keys: ClassVar[dict[str, ParamSpec]] = {}
     """The law's config keys (besides ``type``) → what each accepts; read by the config parser."""
+    needs_linearisation: ClassVar[bool] = False
+    """True for a law whose update linearises the finished trial: the learning loop and the
+    :class:`~pdtilc_pin.controller.Controller` call :meth:`bind` with the :class:`TrialModel` first."""
 
     def __init__(self, n: int, q_filter: QFilter | None = None) -> None:
         self._n = int(n)
         self.q_filter = q_filter
+        self.trial_model: TrialModel | None = None
+
+    def bind(self, model: TrialModel) -> None:
+        """Learn how the coming trials are simulated (the model, q_d, the grid, the mode) before the first update."""
+        self.trial_model = model
 
     @property
     def n(self) -> int:

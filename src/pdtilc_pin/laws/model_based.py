@@ -1,0 +1,312 @@
+"""Model-based ILC on the linearised trial: gradient (adjoint) ILC and norm-optimal ILC, matrix-free.
+
+Inside a trial both laws run a weak joint-space PD on top of the memory u_k::
+
+    u = u_k(t) − Kp·e − Kd·ė,      e = q − q_d        (Kp = ω²·D, Kd = 2ζω·D as for ``pd``, ω = 10 rad/s)
+
+Between trials they linearise the finished trial's sampled closed loop on the controller's model
+(:mod:`pdtilc_pin.linearise`: Pinocchio's ∂ABA, the PD feedback, the RK4 stages and the ZOH as the trial
+was simulated), which gives the lifted LTV map δy = G·δu from the memory on the samples to the output
+y = e (positions; with ``v_weight``, also ė) on the samples. With e_{k+1} ≈ e_k + G·(u_{k+1} − u_k):
+
+- ``gradient``: u_{k+1} = u_k − β·g, g = Gᵀ·Q·e_k (one backward adjoint pass), β = step·gᵀg / ‖G·g‖²_Q
+  (the exact line search on the model: one forward pass). On the model
+  ‖e_{k+1}‖²_Q = ‖e_k‖²_Q − step·(2 − step)·(gᵀg)²/‖G·g‖²_Q, so it decreases for 0 < step < 2.
+- ``norm_optimal``: u_{k+1} = argmin ‖e_{k+1}‖²_Q + ‖u_{k+1} − u_k‖²_R + ‖u_{k+1}‖²_S on the model,
+  solved exactly by a backward Riccati sweep and a forward pass (O(N·n³),
+  :meth:`~pdtilc_pin.linearise.LiftedSystem.norm_optimal`). On the model the cost of u_k itself
+  bounds it, so ‖e_{k+1}‖²_Q ≤ ‖e_k‖²_Q + ‖u_k‖²_S (with S = 0: never worse than e_k).
+
+The sums run over the samples (the weights per sample; the step dt cancels). Weights, with
+M̄ the mean of M(q) over the configurations the run visits and ω_r = 2π·``bandwidth``::
+
+    Q = q_weight (default I) [1/rad²],   Q_v = v_weight (default none) [s²/rad²],
+    R = r_weight (default (ω_r²·M̄)⁻², i.e. (M̄⁻¹)²/ω_r⁴) [1/(N·m)²],   S = s_weight (default none)
+
+With R = (ω_r²·M̄)⁻², a joint of inertia M̄ whose loop |G(ω)| ≈ 1/(M̄·ω²) above the PD's band contracts
+by R/(R + Q·|G|²) = 1/(1 + (ω_r/ω)⁴) per trial: fast below ω_r, not at all far above (noise). The
+default bandwidth is 5 Hz. Both laws use the model in the update only (``model_use = "update"``).
+
+The in-trial PD is a weak fixed one sized here (``omega``, ``zeta`` or ``Kp``, ``Kd``); once the shared
+feedback budget of the fair comparison lands (laws/budget.py) it should come from there.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ..exceptions import ConfigError, ParameterError, ShapeError
+from ..linearise import LiftedSystem, linearise_digital, linearise_ideal
+from .base import (
+    GAIN,
+    POSITIVE,
+    Q_FILTER_SPECS,
+    FeedbackForm,
+    LawContext,
+    LearningLaw,
+    Params,
+    ParamSpec,
+    QFilter,
+    gain_matrix,
+)
+from .pd import DEFAULT_OMEGA, DEFAULT_ZETA, pd_gains
+
+if TYPE_CHECKING:
+    from ..trial import Trial
+
+__all__ = ["DEFAULT_BANDWIDTH_HZ", "GradientILC", "ModelBasedILC", "NormOptimalILC", "default_input_weight"]
+
+DEFAULT_BANDWIDTH_HZ = 5.0
+"""Default learning bandwidth f_r [Hz] of the norm-optimal input weight R = (ω_r²·M̄)⁻², ω_r = 2π·f_r."""
+SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
+FEEDBACK_SPECS = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
+WEIGHT_SPECS = {"q_weight": GAIN, "v_weight": SEMIDEFINITE}
+
+
+def default_input_weight(mass: np.ndarray, bandwidth_hz: float) -> np.ndarray:
+    """R = (ω_r²·M̄)⁻² [1/(N·m)²] for the mean inertia M̄ (n×n) and ω_r = 2π·``bandwidth_hz``."""
+    inv = np.linalg.inv(np.asarray(mass, dtype=float)) / (2.0 * math.pi * bandwidth_hz) ** 2
+    out = inv @ inv
+    return np.asarray(0.5 * (out + out.T))
+
+
+class ModelBasedILC(LearningLaw):
+    """What both model-based laws share: the weak PD inside the trial, the linearisation between trials.
+
+    Args:
+        Kp, Kd: the in-trial PD [N·m/rad], [N·m·s/rad] (positive semi-definite / definite).
+        q_weight: Q on the position error (n×n, positive definite) [1/rad²].
+        v_weight: Q_v on the velocity error (positive semi-definite) [s²/rad²], or None (positions only).
+        bandwidth: the PD's ω [rad/s] when derived (reported as :attr:`feedback_bandwidth`), else None.
+        q_filter: optional zero-phase Q-filter on the memory.
+
+    """
+
+    needs_linearisation = True
+
+    def __init__(
+        self,
+        Kp: Any,
+        Kd: Any,
+        q_weight: Any,
+        v_weight: Any = None,
+        *,
+        bandwidth: float | None = None,
+        q_filter: QFilter | None = None,
+    ) -> None:
+        self.Kp, self.Kd = gain_matrix(Kp, "Kp", definite=False), gain_matrix(Kd, "Kd")
+        super().__init__(self.Kd.shape[0], q_filter)
+        n = self.n
+        self.q_weight = gain_matrix(q_weight, "q_weight", n=n)
+        self.v_weight = None if v_weight is None else gain_matrix(v_weight, "v_weight", definite=False, n=n)
+        if self.Kp.shape != (n, n):
+            raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
+        self._pd_bandwidth = bandwidth
+        self._form = FeedbackForm.build(n, Gp=-self.Kp, Gd=-self.Kd)
+
+    # -- what the law is ---------------------------------------------------------------
+    @property
+    def model_use(self) -> str:
+        """``"update"``: the controller's model enters the update (the linearisation), not the feedback."""
+        return "update"
+
+    @property
+    def feedback_bandwidth(self) -> float | None:
+        """ω [rad/s] of the derived in-trial PD (None when Kp, Kd were given)."""
+        return self._pd_bandwidth
+
+    def form(self) -> FeedbackForm:
+        """Gp = −Kp, Gd = −Kd on top of the memory."""
+        return self._form
+
+    @property
+    def weight(self) -> np.ndarray:
+        """The output weight: Q (n×n), or blockdiag(Q, Q_v) (2n×2n) with velocities."""
+        if self.v_weight is None:
+            return self.q_weight
+        n = self.n
+        out = np.zeros((2 * n, 2 * n))
+        out[:n, :n], out[n:, n:] = self.q_weight, self.v_weight
+        return out
+
+    # -- between trials ----------------------------------------------------------------
+    def lifted(self, memory: np.ndarray, trial: Trial) -> LiftedSystem:
+        """G along ``trial`` (memory u_k) on the controller's model, as the trial was simulated."""
+        model = self.trial_model
+        if model is None:
+            raise ParameterError(
+                f"law {self.name!r} linearises the finished trial and needs its TrialModel: run it through "
+                "run_ilc / run_setup or a Controller, or call law.bind(TrialModel(robot, reference, grid, mode))"
+            )
+        if model.sensor_delay or model.actuator_delay:
+            raise ParameterError(
+                f"law {self.name!r} linearises the digital loop without delays; got sensor_delay = "
+                f"{model.sensor_delay}, actuator_delay = {model.actuator_delay} (set both to 0)"
+            )
+        robot, grid = model.robot, model.grid
+        if len(trial.t) != grid.steps + 1:
+            raise ShapeError(f"the trial has {len(trial.t)} samples; the law was bound to {grid.steps + 1}")
+        Gp, Gd = -self.Kp, -self.Kd
+        if model.mode == "digital":
+            lin = linearise_digital(robot, trial.q, trial.v, trial.u, Gp, Gd, grid.dt, model.substeps)
+        else:
+            lin = linearise_ideal(robot, trial.q, trial.v, memory, model.qd, model.vd, Gp, Gd, grid.dt)
+        return LiftedSystem.of(lin, velocities=self.v_weight is not None)
+
+    def output(self, trial: Trial) -> np.ndarray:
+        """y_k = e (samples × n), or (e, ė) with a velocity weight."""
+        return trial.e if self.v_weight is None else np.hstack([trial.e, trial.edot])
+
+    def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
+        """u_{k+1} = u_k + Δu, Δu from :meth:`step` on the linearised trial."""
+        system = self.lifted(memory, trial)
+        return memory + self.step(system, self.output(trial), memory)
+
+    def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
+        """Δu on the lifted model from the output error ``e`` and the memory."""
+        raise NotImplementedError
+
+    # -- config ------------------------------------------------------------------------
+    @classmethod
+    def _common(cls, params: Mapping[str, Any], ctx: LawContext, path: str) -> tuple[Params, dict[str, Any]]:
+        cls.check_params(params, path)
+        p = Params(params, path, cls.config_keys)
+        n = ctx.robot.nv
+        Kp, Kd = pd_gains(p, ctx)
+        bandwidth = None if p.has("Kp") else p.number("omega", DEFAULT_OMEGA)
+        if bandwidth is not None:
+            zeta = p.number("zeta", DEFAULT_ZETA)
+            ctx.notes.append(
+                f"{cls.name} in-trial PD: ω = {bandwidth:g} rad/s, ζ = {zeta:g}, scaled by max M_ii "
+                "(a weak PD; the shared feedback budget replaces it at merge)"
+            )
+        q_weight = p.gain("q_weight", n)
+        kwargs: dict[str, Any] = {
+            "Kp": Kp,
+            "Kd": Kd,
+            "q_weight": np.eye(n) if q_weight is None else q_weight,
+            "v_weight": p.gain("v_weight", n, definite=False),
+            "bandwidth": bandwidth,
+            "q_filter": p.q_filter(),
+        }
+        return p, kwargs
+
+    def params(self) -> dict[str, object]:
+        """Gains and weights for saved metadata."""
+        out: dict[str, object] = {k: getattr(self, k).tolist() for k in ("Kp", "Kd", "q_weight")}
+        out["v_weight"] = None if self.v_weight is None else self.v_weight.tolist()
+        return out
+
+
+class GradientILC(ModelBasedILC):
+    """Gradient (adjoint) ILC: u_{k+1} = u_k − β·Gᵀ·Q·e_k with the exact line search β on the model.
+
+    Args:
+        step: the fraction of the line-search step, in (0, 2) (1: the minimum along −g; the model's
+            error decreases for every value in (0, 2)).
+        others: as :class:`ModelBasedILC`.
+
+    Config (``[law] type = "gradient"``): ``step`` (default 1), ``q_weight``, ``v_weight``, ``Kp``, ``Kd``
+    (or ``omega``, ``zeta``), ``q_filter``, ``q_order``.
+
+    """
+
+    name = "gradient"
+    summary = "gradient (adjoint) ILC on the trial linearised with Pinocchio's ∂ABA (matrix-free)"
+    config_keys = {
+        "step": ParamSpec("number", hi=2.0, doc="fraction of the line-search step, in (0, 2)"),
+        **WEIGHT_SPECS,
+        **FEEDBACK_SPECS,
+        **Q_FILTER_SPECS,
+    }
+    together = (("Kp", "Kd"),)
+    exclusive = (("Kp", "omega"), ("Kp", "zeta"))
+
+    def __init__(self, Kp: Any, Kd: Any, q_weight: Any, v_weight: Any = None, *, step: float = 1.0, **kw: Any) -> None:
+        if isinstance(step, bool) or not isinstance(step, (int, float)) or not 0.0 < step < 2.0:
+            raise ParameterError(f"gradient step must be a number in (0, 2), got {step!r}")
+        super().__init__(Kp, Kd, q_weight, v_weight, **kw)
+        self.step_fraction = float(step)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> GradientILC:
+        """Weights and feedback from the config, defaults from the arm."""
+        p, kwargs = cls._common(params, ctx, path)
+        step = p.number("step", 1.0)
+        if step >= 2.0:
+            raise ConfigError(f"{path}.step must be in (0, 2), got {step!r}")
+        return cls(step=step, **kwargs)
+
+    def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
+        """Δu = −step·(gᵀg / ‖G·g‖²_Q)·g, g = Gᵀ·Q·e (one adjoint and one forward pass)."""
+        W = self.weight
+        g = system.adjoint(e @ W.T)
+        Gg = system.forward(g)
+        curvature = float(np.sum(Gg * (Gg @ W.T)))
+        if not curvature > 0.0:
+            return np.zeros_like(memory)
+        return -self.step_fraction * float(np.sum(g * g)) / curvature * g
+
+    def params(self) -> dict[str, object]:
+        """Weights, feedback and the step fraction."""
+        return {**super().params(), "step": self.step_fraction}
+
+
+class NormOptimalILC(ModelBasedILC):
+    """Norm-optimal ILC: u_{k+1} = argmin ‖e_{k+1}‖²_Q + ‖u_{k+1} − u_k‖²_R + ‖u_{k+1}‖²_S on the linearised trial.
+
+    Args:
+        r_weight: R (n×n, positive definite) [1/(N·m)²]; s_weight: S (positive semi-definite) or None.
+        others: as :class:`ModelBasedILC`.
+
+    Config (``[law] type = "norm_optimal"``): ``r_weight`` (or ``bandwidth`` [Hz], default 5:
+    R = (ω_r²·M̄)⁻²), ``s_weight``, ``q_weight``, ``v_weight``, ``Kp``, ``Kd`` (or ``omega``, ``zeta``),
+    ``q_filter``, ``q_order``.
+
+    """
+
+    name = "norm_optimal"
+    summary = "norm-optimal ILC on the trial linearised with Pinocchio's ∂ABA (Riccati sweep, no lifted matrix)"
+    config_keys = {
+        "r_weight": GAIN,
+        "s_weight": SEMIDEFINITE,
+        "bandwidth": ParamSpec("number", doc="learning bandwidth f_r [Hz] of the default R"),
+        **WEIGHT_SPECS,
+        **FEEDBACK_SPECS,
+        **Q_FILTER_SPECS,
+    }
+    together = (("Kp", "Kd"),)
+    exclusive = (("Kp", "omega"), ("Kp", "zeta"), ("r_weight", "bandwidth"))
+
+    def __init__(
+        self, Kp: Any, Kd: Any, q_weight: Any, r_weight: Any, v_weight: Any = None, *, s_weight: Any = None, **kw: Any
+    ) -> None:
+        super().__init__(Kp, Kd, q_weight, v_weight, **kw)
+        self.r_weight = gain_matrix(r_weight, "r_weight", n=self.n)
+        self.s_weight = None if s_weight is None else gain_matrix(s_weight, "s_weight", definite=False, n=self.n)
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> NormOptimalILC:
+        """Weights and feedback from the config; R from the mean inertia unless given."""
+        p, kwargs = cls._common(params, ctx, path)
+        n = ctx.robot.nv
+        r_weight = p.gain("r_weight", n)
+        if r_weight is None:
+            bandwidth = p.number("bandwidth", DEFAULT_BANDWIDTH_HZ)
+            r_weight = default_input_weight(ctx.masses().mean(axis=0), bandwidth)
+            ctx.notes.append(f"norm_optimal R = (ω_r²·M̄)⁻², ω_r = 2π·{bandwidth:g} Hz, M̄ the mean M(q) of the run")
+        return cls(r_weight=r_weight, s_weight=p.gain("s_weight", n, definite=False), **kwargs)
+
+    def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
+        """Δu by the Riccati sweep and the forward pass."""
+        return system.norm_optimal(e, memory, self.weight, self.r_weight, self.s_weight)
+
+    def params(self) -> dict[str, object]:
+        """Weights and feedback."""
+        out = {**super().params(), "r_weight": self.r_weight.tolist()}
+        out["s_weight"] = None if self.s_weight is None else self.s_weight.tolist()
+        return out
