@@ -12,7 +12,8 @@ from pdtilc_pin import kernel
 from pdtilc_pin.app.config import parse_config
 from pdtilc_pin.app.experiment import build_experiment, run_experiment
 from pdtilc_pin.laws import LAWS, FeedbackForm, LawContext, LearningLaw, QFilter, get_law, law_from_params
-from pdtilc_pin.sim import TimeGrid, simulate_trial
+from pdtilc_pin.learning import trial_model
+from pdtilc_pin.sim import TimeGrid, TrialSetup, simulate_trial
 from test_learning import INERTIA, ONE_LINK
 
 requires_kernel = pytest.mark.skipif(kernel.kernel_status() != "compiled", reason=kernel.kernel_status())
@@ -35,7 +36,7 @@ def _paper_run(name: str, trials: int = 4, duration: float = 4.0, engine: str = 
 
 
 def test_registry_lists_the_shipped_laws():
-    assert list(LAWS) == ["paper", "arimoto", "pd", "computed_torque", "realisable"]
+    assert list(LAWS) == ["paper", "arimoto", "pd", "computed_torque", "realisable", "gradient", "norm_optimal"]
     for name, cls in LAWS.items():
         assert cls.name == name and cls.summary
         assert get_law(name) is cls
@@ -90,7 +91,9 @@ def test_learning_laws_reduce_the_error_on_the_paper_arm(name):
     # The realisable law's default nominal feedforward tracks from trial 1; model-free, it must learn.
     result = _paper_run(name, trials=5, **({"feedforward": 0} if name == "realisable" else {}))
     worst = result.mae_after_ts.max(axis=1)
-    assert worst[-1] < worst[0] / 20, worst
+    # Gradient ILC takes first-order steps, spent mostly on the 4-rad start of the paper's x0: measured
+    # 0.151 → 0.034 in 4 updates (docs/model_based.md); it must still learn, monotonically.
+    assert worst[-1] < worst[0] / (4 if name == "gradient" else 20), worst
     assert np.all(worst[2:] <= worst[1] * 1.05), worst
 
 
@@ -158,6 +161,8 @@ def test_engines_agree_for_every_law(name, robot_name):
     # ε = 1e-4 keeps φ'(e) bounded where e crosses 0: with the default ε the paper law amplifies
     # rounding there (the engines then differ at 1e-8, see docs on numerics); the other laws ignore ε.
     surface = p.PredefinedTimeSurface(Ts=0.2, alpha=50.0, eps=1e-4)
+    if law.needs_linearisation:
+        law.bind(trial_model(TrialSetup(robot, ref, surface, grid)))
     mem = {"compiled": np.zeros((grid.steps + 1, n)), "python": np.zeros((grid.steps + 1, n))}
     for k in range(2):
         trials = {

@@ -43,7 +43,7 @@ from .trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
 if TYPE_CHECKING:
     from .sim import DigitalSettings, Plant
 
-__all__ = ["ProgressPrinter", "default_initial_states", "paper_initial_states", "run_ilc", "run_setup"]
+__all__ = ["ProgressPrinter", "default_initial_states", "paper_initial_states", "run_ilc", "run_setup", "trial_model"]
 
 ProgressFn = Callable[[int, int, "ILCResult"], None]
 
@@ -227,7 +227,7 @@ def run_setup(
         result.meta["plant_mass"] = setup.true_plant.total_mass
         result.meta["plant"] = setup.true_plant.name
     if law.needs_linearisation:
-        law.bind(_trial_model(setup))
+        law.bind(trial_model(setup))
     memory = np.zeros((grid.steps + 1, n))
     first = 1
     if resume is not None:
@@ -269,7 +269,7 @@ def run_setup(
     return result
 
 
-def _trial_model(setup: TrialSetup) -> TrialModel:
+def trial_model(setup: TrialSetup) -> TrialModel:
     """What a model-based law linearises with: the controller's model, q_d, the grid, how the trial is simulated."""
     qd, vd, _ = sample_reference(setup.reference, setup.grid.half_times, setup.robot.nv)
     digital = setup.digital

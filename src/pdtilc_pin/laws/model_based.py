@@ -62,6 +62,8 @@ __all__ = ["DEFAULT_BANDWIDTH_HZ", "GradientILC", "ModelBasedILC", "NormOptimalI
 
 DEFAULT_BANDWIDTH_HZ = 5.0
 """Default learning bandwidth f_r [Hz] of the norm-optimal input weight R = (ω_r²·M̄)⁻², ω_r = 2π·f_r."""
+DEFAULT_POWER_ITERATIONS = 4
+"""Power iterations of GᵀQG per update for the gradient law's step β = step/λ̂ (warm-started)."""
 SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
 FEEDBACK_SPECS = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
 WEIGHT_SPECS = {"q_weight": GAIN, "v_weight": SEMIDEFINITE}
@@ -218,7 +220,9 @@ class GradientILC(ModelBasedILC):
     name = "gradient"
     summary = "gradient (adjoint) ILC on the trial linearised with Pinocchio's ∂ABA (matrix-free)"
     config_keys = {
-        "step": ParamSpec("number", hi=2.0, doc="fraction of the line-search step, in (0, 2)"),
+        "step": ParamSpec("number", hi=2.0, doc="β = step/λ̂ (or step × the line search), in (0, 2)"),
+        "input_scale": ParamSpec("gain", doc="T in Δu = −β·T²·Gᵀ·Q·e [kg·m²] (default: the mean M̄)"),
+        "power_iterations": ParamSpec("integer", lo=0, lo_open=False, hi=50, doc="power iterations for λ̂"),
         **WEIGHT_SPECS,
         **FEEDBACK_SPECS,
         **Q_FILTER_SPECS,
@@ -226,11 +230,26 @@ class GradientILC(ModelBasedILC):
     together = (("Kp", "Kd"),)
     exclusive = (("Kp", "omega"), ("Kp", "zeta"))
 
-    def __init__(self, Kp: Any, Kd: Any, q_weight: Any, v_weight: Any = None, *, step: float = 1.0, **kw: Any) -> None:
+    def __init__(
+        self,
+        Kp: Any,
+        Kd: Any,
+        q_weight: Any,
+        v_weight: Any = None,
+        *,
+        step: float = 1.0,
+        power_iterations: int = DEFAULT_POWER_ITERATIONS,
+        input_scale: Any = None,
+        **kw: Any,
+    ) -> None:
         if isinstance(step, bool) or not isinstance(step, (int, float)) or not 0.0 < step < 2.0:
             raise ParameterError(f"gradient step must be a number in (0, 2), got {step!r}")
+        if isinstance(power_iterations, bool) or not isinstance(power_iterations, int) or power_iterations < 0:
+            raise ParameterError(f"gradient power_iterations must be an integer >= 0, got {power_iterations!r}")
         super().__init__(Kp, Kd, q_weight, v_weight, **kw)
         self.step_fraction = float(step)
+        self.power_iterations = power_iterations
+        self.input_scale = np.eye(self.n) if input_scale is None else gain_matrix(input_scale, "input_scale", n=self.n)
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> GradientILC:
@@ -239,21 +258,63 @@ class GradientILC(ModelBasedILC):
         step = p.number("step", 1.0)
         if step >= 2.0:
             raise ConfigError(f"{path}.step must be in (0, 2), got {step!r}")
-        return cls(step=step, **kwargs)
+        iterations = p.table.get("power_iterations", DEFAULT_POWER_ITERATIONS)
+        scale = p.gain("input_scale", ctx.robot.nv)
+        if scale is None:
+            scale = ctx.masses().mean(axis=0)
+            ctx.notes.append("gradient input scale T = M̄, the mean M(q) of the run (Δu = −β·T²·Gᵀ·Q·e)")
+        return cls(step=step, power_iterations=iterations, input_scale=scale, **kwargs)
+
+    def norm_estimate(self, system: LiftedSystem, iterations: int, start: np.ndarray) -> float:
+        """λ̂ ≤ λ_max(T·GᵀQG·T) = ‖G·T‖²_Q by power iterations (a forward and an adjoint pass each) from ``start``.
+
+        Stateless (the same trial gives the same λ̂ in any order or thread).
+        """
+        W, T = self.weight, self.input_scale
+        x = np.array(start, dtype=float)
+        lam = 0.0
+        for _ in range(iterations):
+            norm = float(np.linalg.norm(x))
+            if not norm > 0.0:
+                break
+            x = x / norm
+            y = system.adjoint(system.forward(x @ T.T) @ W.T) @ T.T
+            lam = float(np.sum(x * y))
+            x = y
+        return lam
 
     def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
-        """Δu = −step·(gᵀg / ‖G·g‖²_Q)·g, g = Gᵀ·Q·e (one adjoint and one forward pass)."""
-        W = self.weight
+        """Δu = −β·T²·g, g = Gᵀ·Q·e (one adjoint pass), β = step/λ̂ (power iterations), else the line search.
+
+        β = step/λ̂ contracts every direction of T·GᵀQG·T whose eigenvalue λ < 2·λ̂/step; the model's new
+        error e − β·G·d, d = T²·g (one forward pass), is checked, and when it would grow (λ̂ too low) or
+        with ``power_iterations = 0``, β = step·gᵀd/‖G·d‖²_Q (the exact line search, which never increases it).
+        """
+        W, T = self.weight, self.input_scale
         g = system.adjoint(e @ W.T)
-        Gg = system.forward(g)
-        curvature = float(np.sum(Gg * (Gg @ W.T)))
+        d = g @ (T @ T).T
+        Gd = system.forward(d)
+        curvature = float(np.sum(Gd * (Gd @ W.T)))
+        gd = float(np.sum(g * d))
         if not curvature > 0.0:
             return np.zeros_like(memory)
-        return -self.step_fraction * float(np.sum(g * g)) / curvature * g
+        if self.power_iterations:
+            lam = self.norm_estimate(system, self.power_iterations, g @ T.T)
+            if lam > 0.0:
+                beta = self.step_fraction / lam
+                # ‖e − β·G·d‖²_Q − ‖e‖²_Q = −2β·gᵀd + β²·‖G·d‖²_Q
+                if beta * curvature < 2.0 * gd:
+                    return -beta * d
+        return -self.step_fraction * gd / curvature * d
 
     def params(self) -> dict[str, object]:
         """Weights, feedback and the step fraction."""
-        return {**super().params(), "step": self.step_fraction}
+        return {
+            **super().params(),
+            "step": self.step_fraction,
+            "power_iterations": self.power_iterations,
+            "input_scale": self.input_scale.tolist(),
+        }
 
 
 class NormOptimalILC(ModelBasedILC):
