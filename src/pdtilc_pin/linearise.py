@@ -73,22 +73,30 @@ class Linearisation:
 
 
 class _Stage:
-    """f(x) and its Jacobians at one RK4 stage of the controller's model with PD feedback."""
+    """f(x) and its Jacobians at one RK4 stage of the controller's model with PD feedback, for a batch of states."""
 
     def __init__(self, robot: Robot, Gp: np.ndarray, Gd: np.ndarray) -> None:
         self.model, self.data = robot.model, robot.model.createData()
         self.Gp, self.Gd, self.n = Gp, Gd, robot.nv
 
     def __call__(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(q̈, F = ∂f/∂x (2n×2n), M⁻¹) at (q, q̇) under the total torque τ."""
-        n = self.n
-        daq, dav, minv = pin.computeABADerivatives(self.model, self.data, q, v, tau)
-        minv = np.triu(minv) + np.triu(minv, 1).T
-        F = np.zeros((2 * n, 2 * n))
-        F[:n, n:] = np.eye(n)
-        F[n:, :n] = daq + minv @ self.Gp
-        F[n:, n:] = dav + minv @ self.Gd
-        return np.array(self.data.ddq), F, minv
+        """(q̈ (B×n), F = ∂f/∂x (B×2n×2n), M⁻¹ (B×n×n)) at the rows (q, q̇) under the total torques τ."""
+        n, rows = self.n, len(q)
+        acc = np.empty((rows, n))
+        daq = np.empty((rows, n, n))
+        dav = np.empty((rows, n, n))
+        minv = np.empty((rows, n, n))
+        model, data = self.model, self.data
+        for r in range(rows):
+            a_q, a_v, m_inv = pin.computeABADerivatives(model, data, q[r], v[r], tau[r])
+            daq[r], dav[r], minv[r], acc[r] = a_q, a_v, m_inv, data.ddq
+        upper = np.triu(np.ones((n, n), dtype=bool))
+        minv = np.where(upper, minv, np.swapaxes(minv, 1, 2))  # mirror the upper triangle
+        F = np.zeros((rows, 2 * n, 2 * n))
+        F[:, :n, n:] = np.eye(n)
+        F[:, n:, :n] = daq + minv @ self.Gp
+        F[:, n:, n:] = dav + minv @ self.Gd
+        return acc, F, minv
 
 
 def _rk4_jacobians(
@@ -98,8 +106,11 @@ def _rk4_jacobians(
     h: float,
     torque: Callable[[int, np.ndarray, np.ndarray], np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
-    """One RK4 step: (q⁺, v⁺, Φ = ∂x⁺/∂x, [∂x⁺/∂u at each stage]); ``torque(j, q, q̇)``: stage j's τ."""
-    n = stage.n
+    """One RK4 step of every row: (q⁺, v⁺, Φ = ∂x⁺/∂x, [∂x⁺/∂u at each stage]); ``torque(j, q, q̇)``: stage j's τ.
+
+    The rows are independent (each step starts from a recorded sample), so the algebra is batched.
+    """
+    n, rows = stage.n, len(q)
     a1, F1, m1 = stage(q, v, torque(0, q, v))
     q2, v2 = q + 0.5 * h * v, v + 0.5 * h * a1
     a2, F2, m2 = stage(q2, v2, torque(1, q2, v2))
@@ -116,35 +127,33 @@ def _rk4_jacobians(
     K3 = F3 @ (eye + 0.5 * h * K2)
     K4 = F4 @ (eye + h * K3)
     phi = eye + h / 6.0 * (K1 + 2.0 * K2 + 2.0 * K3 + K4)
-    E = [np.vstack([np.zeros((n, n)), m]) for m in (m1, m2, m3, m4)]
-    # δu at stage 1 reaches k1, and through the later stages k2..k4.
+    zeros = np.zeros((rows, n, n))
+    E = [np.concatenate([zeros, m], axis=1) for m in (m1, m2, m3, m4)]
+    # δu at stage j enters k_j, and reaches the later slopes through x_{j+1} = x + c·h·k_j.
     c2 = 0.5 * h * F2
     c3 = 0.5 * h * F3
     c4 = h * F4
-    d1_1 = E[0]
-    d2_1 = c2 @ d1_1
+    d2_1 = c2 @ E[0]
     d3_1 = c3 @ d2_1
-    d4_1 = c4 @ d3_1
-    g1 = h / 6.0 * (d1_1 + 2.0 * d2_1 + 2.0 * d3_1 + d4_1)
-    d2_2 = E[1]
-    d3_2 = c3 @ d2_2
-    d4_2 = c4 @ d3_2
-    g2 = h / 6.0 * (2.0 * d2_2 + 2.0 * d3_2 + d4_2)
-    d3_3 = E[2]
-    d4_3 = c4 @ d3_3
-    g3 = h / 6.0 * (2.0 * d3_3 + d4_3)
+    g1 = h / 6.0 * (E[0] + 2.0 * d2_1 + 2.0 * d3_1 + c4 @ d3_1)
+    d3_2 = c3 @ E[1]
+    g2 = h / 6.0 * (2.0 * E[1] + 2.0 * d3_2 + c4 @ d3_2)
+    g3 = h / 6.0 * (2.0 * E[2] + c4 @ E[2])
     g4 = h / 6.0 * E[3]
     return qn, vn, phi, [g1, g2, g3, g4]
 
 
-def _check(i: int, *arrays: np.ndarray) -> None:
+def _check(*arrays: np.ndarray) -> None:
+    bad = np.zeros(len(arrays[0]), dtype=bool)
     for arr in arrays:
-        if not np.all(np.isfinite(arr)):
-            raise LinearisationError(
-                f"the linearisation turned non-finite at sample {i} (step {i} → {i + 1}); the trial's states or "
-                "torques there are not finite or M(q) is singular",
-                sample=i,
-            )
+        bad |= ~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise LinearisationError(
+            f"the linearisation turned non-finite at sample {i} (step {i} → {i + 1}); the trial's states or "
+            "torques there are not finite or M(q) is singular",
+            sample=i,
+        )
 
 
 def _pd(Gp: np.ndarray, Gd: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -175,25 +184,19 @@ def linearise_ideal(
     Gp, Gd = _pd(Gp, Gd, n)
     stage = _Stage(robot, Gp, Gd)
     d = np.zeros((2 * N + 1, n)) if disturbance_half is None else np.asarray(disturbance_half, dtype=float)
-    A = np.empty((N, 2 * n, 2 * n))
-    B = np.empty((N, 2 * n, n))
-    B1 = np.empty((N, 2 * n, n))
-    for i in range(N):
-        j = 2 * i
-        rows = (j, j + 1, j + 1, j + 2)
-        inputs = (memory[i], 0.5 * (memory[i] + memory[i + 1]), 0.5 * (memory[i] + memory[i + 1]), memory[i + 1])
+    memory = np.asarray(memory, dtype=float)
+    mid = 0.5 * (memory[:-1] + memory[1:])
+    inputs = (memory[:-1], mid, mid, memory[1:])
+    rows = (slice(0, 2 * N, 2), slice(1, 2 * N, 2), slice(1, 2 * N, 2), slice(2, 2 * N + 1, 2))
 
-        def fb(
-            js: int, qs: np.ndarray, vs: np.ndarray, rows: tuple[int, ...] = rows, inputs: tuple = inputs
-        ) -> np.ndarray:
-            r = rows[js]
-            return inputs[js] + Gp @ (qs - qd_half[r]) + Gd @ (vs - vd_half[r]) + d[r]
+    def fb(js: int, qs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+        r = rows[js]
+        return inputs[js] + (qs - qd_half[r]) @ Gp.T + (vs - vd_half[r]) @ Gd.T + d[r]
 
-        _, _, phi, g = _rk4_jacobians(stage, q[i], v[i], dt, fb)
-        A[i] = phi
-        B[i] = g[0] + 0.5 * (g[1] + g[2])
-        B1[i] = g[3] + 0.5 * (g[1] + g[2])
-        _check(i, A[i], B[i], B1[i])
+    _, _, A, g = _rk4_jacobians(stage, np.asarray(q, dtype=float)[:-1], np.asarray(v, dtype=float)[:-1], dt, fb)
+    B = g[0] + 0.5 * (g[1] + g[2])
+    B1 = g[3] + 0.5 * (g[1] + g[2])
+    _check(A, B, B1)
     return Linearisation(A, B, B1, float(dt))
 
 
@@ -218,27 +221,23 @@ def linearise_digital(
     stage = _Stage(robot, Gp * 0.0, Gd * 0.0)  # inside the period τ is held: no feedback at the stages
     sub, h = int(substeps), period / substeps
     d = np.zeros((2 * N * sub + 1, n)) if disturbance_stages is None else np.asarray(disturbance_stages, dtype=float)
-    A = np.empty((N, 2 * n, 2 * n))
-    B = np.empty((N, 2 * n, n))
-    feedback = np.hstack([Gp, Gd])
-    for i in range(N):
-        qs, vs = q[i], v[i]
-        phi = np.eye(2 * n)
-        gam = np.zeros((2 * n, n))
-        for s in range(sub):
-            k = 2 * (i * sub + s)
-            taus = (torque[i] + d[k], torque[i] + d[k + 1], torque[i] + d[k + 1], torque[i] + d[k + 2])
+    held = np.asarray(torque, dtype=float)[:-1]
+    qs, vs = np.asarray(q, dtype=float)[:-1], np.asarray(v, dtype=float)[:-1]
+    phi = np.broadcast_to(np.eye(2 * n), (N, 2 * n, 2 * n))
+    gam = np.zeros((N, 2 * n, n))
+    base = 2 * sub * np.arange(N)
+    for s in range(sub):
+        taus = tuple(held + d[base + 2 * s + o] for o in (0, 1, 1, 2))
 
-            def held(js: int, _q: np.ndarray, _v: np.ndarray, taus: tuple = taus) -> np.ndarray:
-                return taus[js]
+        def stage_torque(js: int, _q: np.ndarray, _v: np.ndarray, taus: tuple = taus) -> np.ndarray:
+            return taus[js]
 
-            qs, vs, p, g = _rk4_jacobians(stage, qs, vs, h, held)
-            phi = p @ phi
-            gam = p @ gam + (g[0] + g[1] + g[2] + g[3])
-        A[i] = phi + gam @ feedback
-        B[i] = gam
-        _check(i, A[i], B[i])
-    return Linearisation(A, B, None, float(period))
+        qs, vs, p, g = _rk4_jacobians(stage, qs, vs, h, stage_torque)
+        phi = p @ phi
+        gam = p @ gam + (g[0] + g[1] + g[2] + g[3])
+    A = phi + gam @ np.hstack([Gp, Gd])
+    _check(A, gam)
+    return Linearisation(A, gam, None, float(period))
 
 
 @dataclass(frozen=True, eq=False)
