@@ -22,6 +22,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -89,7 +90,7 @@ def cost(duration: float) -> dict:
     setup = TrialSetup.build(robot, ref, surface, duration=duration, digital=DigitalSettings())
     qd = ref.sample(np.linspace(0.0, duration, 200))[0]
     ctx = LawContext(robot, qd)
-    laws = {name: law_from_params(name, {}, ctx) for name in ("gradient", "norm_optimal")}
+    laws: dict[str, Any] = {name: law_from_params(name, {}, ctx) for name in ("gradient", "norm_optimal")}
     for law in laws.values():
         law.bind(trial_model(setup))
     x0 = np.concatenate([qd[0], np.zeros(n)])
@@ -117,6 +118,8 @@ def cost(duration: float) -> dict:
     system = LiftedSystem.of(lin)  # type: ignore[arg-type]
     e = trial.e
     t_grad = _best(lambda: laws["gradient"].step(system, e, memory), 2)
+    line_search: Any = law_from_params("gradient", {"power_iterations": 0}, ctx)
+    t_line = _best(lambda: line_search.step(system, e, memory), 2)
     t_no = _best(lambda: laws["norm_optimal"].step(system, e, memory), 2)
     t_fwd = _best(lambda: system.forward(memory), 3)
     t_adj = _best(lambda: system.adjoint(e), 3)
@@ -135,6 +138,7 @@ def cost(duration: float) -> dict:
         "adjoint_pass_s": round(t_adj, 4),
         "gradient_step_s": round(t_grad, 3),
         "gradient_power_iterations": laws["gradient"].power_iterations,
+        "gradient_line_search_step_s": round(t_line, 3),
         "norm_optimal_step_s": round(t_no, 3),
         "model_memory_MB": round((system.A.nbytes + system.B.nbytes) / 2**20, 1),
         "riccati_gain_memory_MB": round((N + 1) * n * (nx + 1) * 8 / 2**20, 1),

@@ -312,7 +312,13 @@ class LiftedSystem:
         return g
 
     def norm_optimal(
-        self, e: np.ndarray, u: np.ndarray, Q: np.ndarray, R: np.ndarray, S: np.ndarray | None = None
+        self,
+        e: np.ndarray,
+        u: np.ndarray,
+        Q: np.ndarray,
+        R: np.ndarray,
+        S: np.ndarray | None = None,
+        sample_weight: np.ndarray | None = None,
     ) -> np.ndarray:
         """Δu = argmin Σ ‖e + G·Δu‖²_Q + ‖Δu‖²_R + ‖u + Δu‖²_S by a backward Riccati sweep and a forward pass.
 
@@ -322,7 +328,8 @@ class LiftedSystem:
             P ← ÃᵀPÃ − Lᵀ·K_j (+ CᵀQC),   p ← Ãᵀp − Lᵀ·k_j (+ CᵀQ·e_{s(j)})      (the bracket for j ≥ 1)
 
         then ξ_0 = 0, Δu_j = −K_j·ξ_j − k_j, ξ_{j+1} = Ãξ_j + B̃Δu_j. O(J·nx³) time, O(J·n·nx) memory.
-        ``e``: samples × p; ``u``: samples × n (the current memory, for S); rows without an input keep Δu = 0.
+        ``e``: samples × p; ``u``: samples × n (the current memory, for S); rows without an input keep Δu = 0;
+        ``sample_weight``: w_i ≥ 0 per sample, Q_i = w_i·Q (None: 1 everywhere).
         """
         J, nx, n, pout, off = self.steps, self.A.shape[1], self.n, self.outputs, self.offset
         S = np.zeros((n, n)) if S is None else S
@@ -330,9 +337,10 @@ class LiftedSystem:
         CQC[:pout, :pout] = Q
         Kg = np.empty((J, n, nx))
         kg = np.empty((J, n))
-        P = CQC.copy()
+        w = np.ones(self.samples) if sample_weight is None else np.asarray(sample_weight, dtype=float)
+        P = w[J - off] * CQC
         pv = np.zeros(nx)
-        pv[:pout] = Q @ e[J - off]
+        pv[:pout] = w[J - off] * (Q @ e[J - off])
         RS = R + S
         for j in range(J - 1, -1, -1):
             A, B = self.A[j], self.B[j]
@@ -346,8 +354,8 @@ class LiftedSystem:
             P = 0.5 * (P + P.T)
             pv = A.T @ pv - L.T @ kg[j]
             if j >= 1:
-                P += CQC
-                pv[:pout] += Q @ e[j - off]
+                P += w[j - off] * CQC
+                pv[:pout] += w[j - off] * (Q @ e[j - off])
         du = np.zeros((self.samples, n))
         xi = np.zeros(nx)
         for j in range(J):

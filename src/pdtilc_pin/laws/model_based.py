@@ -66,7 +66,11 @@ DEFAULT_POWER_ITERATIONS = 4
 """Power iterations of GᵀQG per update for the gradient law's step β = step/λ̂ (warm-started)."""
 SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
 FEEDBACK_SPECS = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
-WEIGHT_SPECS = {"q_weight": GAIN, "v_weight": SEMIDEFINITE}
+WEIGHT_SPECS = {
+    "q_weight": GAIN,
+    "v_weight": SEMIDEFINITE,
+    "weight_from": ParamSpec("number", lo_open=False, doc="the error before this time [s] is not learned from"),
+}
 
 
 def default_input_weight(mass: np.ndarray, bandwidth_hz: float) -> np.ndarray:
@@ -98,8 +102,12 @@ class ModelBasedILC(LearningLaw):
         v_weight: Any = None,
         *,
         bandwidth: float | None = None,
+        weight_from: float = 0.0,
         q_filter: QFilter | None = None,
     ) -> None:
+        if isinstance(weight_from, bool) or not isinstance(weight_from, (int, float)) or not weight_from >= 0.0:
+            raise ParameterError(f"weight_from must be a time >= 0 [s], got {weight_from!r}")
+        self.weight_from = float(weight_from)
         self.Kp, self.Kd = gain_matrix(Kp, "Kp", definite=False), gain_matrix(Kd, "Kd")
         super().__init__(self.Kd.shape[0], q_filter)
         n = self.n
@@ -163,13 +171,19 @@ class ModelBasedILC(LearningLaw):
         """y_k = e (samples × n), or (e, ė) with a velocity weight."""
         return trial.e if self.v_weight is None else np.hstack([trial.e, trial.edot])
 
+    def sample_weight(self, trial: Trial) -> np.ndarray:
+        """w_i = 1 for t_i ≥ ``weight_from``, else 0: the error before it is not learned from."""
+        return (np.asarray(trial.t) >= self.weight_from - 1e-12).astype(float)
+
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
         """u_{k+1} = u_k + Δu, Δu from :meth:`step` on the linearised trial."""
         system = self.lifted(memory, trial)
-        return memory + self.step(system, self.output(trial), memory)
+        return memory + self.step(system, self.output(trial), memory, self.sample_weight(trial))
 
-    def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
-        """Δu on the lifted model from the output error ``e`` and the memory."""
+    def step(
+        self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray, weight: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Δu on the lifted model from the output error ``e``, the memory and the per-sample weights."""
         raise NotImplementedError
 
     # -- config ------------------------------------------------------------------------
@@ -193,6 +207,7 @@ class ModelBasedILC(LearningLaw):
             "q_weight": np.eye(n) if q_weight is None else q_weight,
             "v_weight": p.gain("v_weight", n, definite=False),
             "bandwidth": bandwidth,
+            "weight_from": p.number("weight_from", 0.0, lo_open=False),
             "q_filter": p.q_filter(),
         }
         return p, kwargs
@@ -201,6 +216,7 @@ class ModelBasedILC(LearningLaw):
         """Gains and weights for saved metadata."""
         out: dict[str, object] = {k: getattr(self, k).tolist() for k in ("Kp", "Kd", "q_weight")}
         out["v_weight"] = None if self.v_weight is None else self.v_weight.tolist()
+        out["weight_from"] = self.weight_from
         return out
 
 
@@ -265,7 +281,7 @@ class GradientILC(ModelBasedILC):
             ctx.notes.append("gradient input scale T = M̄, the mean M(q) of the run (Δu = −β·T²·Gᵀ·Q·e)")
         return cls(step=step, power_iterations=iterations, input_scale=scale, **kwargs)
 
-    def norm_estimate(self, system: LiftedSystem, iterations: int, start: np.ndarray) -> float:
+    def norm_estimate(self, system: LiftedSystem, iterations: int, start: np.ndarray, weight: np.ndarray) -> float:
         """λ̂ ≤ λ_max(T·GᵀQG·T) = ‖G·T‖²_Q by power iterations (a forward and an adjoint pass each) from ``start``.
 
         Stateless (the same trial gives the same λ̂ in any order or thread).
@@ -278,12 +294,14 @@ class GradientILC(ModelBasedILC):
             if not norm > 0.0:
                 break
             x = x / norm
-            y = system.adjoint(system.forward(x @ T.T) @ W.T) @ T.T
+            y = system.adjoint(weight * (system.forward(x @ T.T) @ W.T)) @ T.T
             lam = float(np.sum(x * y))
             x = y
         return lam
 
-    def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
+    def step(
+        self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray, weight: np.ndarray | None = None
+    ) -> np.ndarray:
         """Δu = −β·T²·g, g = Gᵀ·Q·e (one adjoint pass), β = step/λ̂ (power iterations), else the line search.
 
         β = step/λ̂ contracts every direction of T·GᵀQG·T whose eigenvalue λ < 2·λ̂/step; the model's new
@@ -291,15 +309,16 @@ class GradientILC(ModelBasedILC):
         with ``power_iterations = 0``, β = step·gᵀd/‖G·d‖²_Q (the exact line search, which never increases it).
         """
         W, T = self.weight, self.input_scale
-        g = system.adjoint(e @ W.T)
+        w = np.ones((len(e), 1)) if weight is None else np.asarray(weight, dtype=float)[:, None]
+        g = system.adjoint(w * (e @ W.T))
         d = g @ (T @ T).T
         Gd = system.forward(d)
-        curvature = float(np.sum(Gd * (Gd @ W.T)))
+        curvature = float(np.sum(w * Gd * (Gd @ W.T)))
         gd = float(np.sum(g * d))
         if not curvature > 0.0:
             return np.zeros_like(memory)
         if self.power_iterations:
-            lam = self.norm_estimate(system, self.power_iterations, g @ T.T)
+            lam = self.norm_estimate(system, self.power_iterations, g @ T.T, w)
             if lam > 0.0:
                 beta = self.step_fraction / lam
                 # ‖e − β·G·d‖²_Q − ‖e‖²_Q = −2β·gᵀd + β²·‖G·d‖²_Q
@@ -362,9 +381,11 @@ class NormOptimalILC(ModelBasedILC):
             ctx.notes.append(f"norm_optimal R = (ω_r²·M̄)⁻², ω_r = 2π·{bandwidth:g} Hz, M̄ the mean M(q) of the run")
         return cls(r_weight=r_weight, s_weight=p.gain("s_weight", n, definite=False), **kwargs)
 
-    def step(self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray) -> np.ndarray:
+    def step(
+        self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray, weight: np.ndarray | None = None
+    ) -> np.ndarray:
         """Δu by the Riccati sweep and the forward pass."""
-        return system.norm_optimal(e, memory, self.weight, self.r_weight, self.s_weight)
+        return system.norm_optimal(e, memory, self.weight, self.r_weight, self.s_weight, weight)
 
     def params(self) -> dict[str, object]:
         """Weights and feedback."""
