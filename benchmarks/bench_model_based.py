@@ -4,15 +4,16 @@ Convergence: digital mode (Tc = 1 ms, ZOH, 2 RK4 substeps), noise_q = noise_v = 
 payload of 20 % of the arm's moving mass at the end effector (the controller's model does not know it),
 the default config of each arm otherwise (default reference, random initial states per trial), a
 ``--duration`` s trial with Ts = ``--ts``; the figure is the worst joint's mean |e| after Ts per trial.
-With ``--mujoco`` the plant is MuJoCo with, besides the payload, joint damping 0.5 N·m·s/rad and Coulomb
-friction 1 N·m per joint (``[plant]`` damping/friction, MuJoCo only), stepped by the Python controller.
+``--plants`` (:data:`PLANTS`): the payload plant, a plant with every link 20 % heavier, and the payload plant
+in MuJoCo with joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint ([plant] damping/friction
+exist for MuJoCo only), stepped by the Python controller.
 
 Cost: one update of a ``--cost-duration`` s trial at 1 kHz on Panda, digital mode: the linearisation
 (8 ∂ABA per sample: RK4 × 2 substeps), the lifted form, the gradient step (adjoint + forward + power
 iterations) and the norm-optimal sweep, beside N × ∂ABA (the floor), all measured in this one run.
 
     PYTHONPATH=src python benchmarks/bench_model_based.py [--robots ur5 panda] [--trials 4] [--duration 3]
-        [--mujoco] [--cost-duration 10] [--out benchmarks/model_based.json]
+        [--plants payload mass_scale mujoco] [--cost-duration 10] [--out benchmarks/model_based.json]
 """
 
 from __future__ import annotations
@@ -37,17 +38,41 @@ from pdtilc_pin.robot import load_robot
 from pdtilc_pin.sim import DigitalSettings, TrialSetup, run_trial
 from pdtilc_pin.surface import PredefinedTimeSurface
 
-LAWS = ("gradient", "norm_optimal", "arimoto")
+LAWS = ("gradient", "norm_optimal", "norm_optimal:bandwidth=20", "arimoto")
+"""Law specs: a registered name, optionally ``:key=value,...`` (numbers) for its [law] table."""
 
 
-def convergence(robot_name: str, law: str, trials: int, duration: float, ts: float, mujoco: bool) -> dict:
-    mass = load_robot(robot_name).total_mass
-    plant: dict[str, object] = {"payload": round(0.2 * mass, 3)}
-    if mujoco:
-        plant.update(engine="mujoco", damping=0.5, friction=1.0)
+def law_table(spec: str) -> dict[str, object]:
+    """``"norm_optimal:bandwidth=20"`` → {"type": "norm_optimal", "bandwidth": 20.0}."""
+    name, _, rest = spec.partition(":")
+    table: dict[str, object] = {"type": name}
+    for item in filter(None, rest.split(",")):
+        key, _, value = item.partition("=")
+        table[key] = float(value)
+    return table
+
+
+PLANTS = ("payload", "mass_scale", "mujoco")
+"""``payload``: a point mass of 20 % of the arm's moving mass at the end effector (Pinocchio plant);
+``mass_scale``: every link 20 % heavier (Pinocchio plant); ``mujoco``: the payload plant in MuJoCo with
+joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (MuJoCo only, the Python controller)."""
+
+
+def plant_table(kind: str, mass: float) -> dict[str, object]:
+    """The ``[plant]`` table of one plant kind (:data:`PLANTS`)."""
+    if kind == "mass_scale":
+        return {"mass_scale": 1.2}
+    table: dict[str, object] = {"payload": round(0.2 * mass, 3)}
+    if kind == "mujoco":
+        table.update(engine="mujoco", damping=0.5, friction=1.0)
+    return table
+
+
+def convergence(robot_name: str, law: str, trials: int, duration: float, ts: float, plant_kind: str) -> dict:
+    plant = plant_table(plant_kind, load_robot(robot_name).total_mass)
     doc = {
         "robot": {"source": robot_name},
-        "law": {"type": law},
+        "law": law_table(law),
         "surface": {"Ts": ts},
         "run": {"trials": trials, "duration": duration},
         "controller": {"mode": "digital"},
@@ -152,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--ts", type=float, default=2.0)
-    ap.add_argument("--mujoco", action="store_true")
+    ap.add_argument("--plants", nargs="+", default=["payload", "mass_scale"], choices=PLANTS)
     ap.add_argument("--cost-duration", type=float, default=10.0)
     ap.add_argument("--skip-convergence", action="store_true")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("model_based.json"))
@@ -160,11 +185,12 @@ def main(argv: list[str] | None = None) -> int:
     out: dict[str, object] = {"command": "python benchmarks/bench_model_based.py " + " ".join(sys.argv[1:])}
     runs = []
     if not args.skip_convergence:
-        for robot in args.robots:
-            for law in args.laws:
-                row = convergence(robot, law, args.trials, args.duration, args.ts, args.mujoco)
-                print(json.dumps(row), flush=True)
-                runs.append(row)
+        for plant in args.plants:
+            for robot in args.robots:
+                for law in args.laws:
+                    row = convergence(robot, law, args.trials, args.duration, args.ts, plant)
+                    print(json.dumps(row), flush=True)
+                    runs.append(row)
     out["convergence"] = runs
     out["cost"] = cost(args.cost_duration)
     print(json.dumps(out["cost"]), flush=True)

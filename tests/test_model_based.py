@@ -246,3 +246,19 @@ def test_both_laws_state_how_they_use_the_model():
         law = _paper_law(name, x0)[2]
         assert law.model_use == "update" and law.feedback_bandwidth == 10.0
         assert law.needs_linearisation and law.form().n == 2
+
+
+def test_a_controller_binds_an_unbound_law_for_a_real_robot_loop():
+    """The user's loop (Controller.step / end_trial) learns with the controller's own model, digital mode."""
+    x0 = np.zeros((1, 4))
+    robot, ref, law = _paper_law("norm_optimal", x0, q_filter=20.0)
+    ctrl = p.Controller(robot, ref, SURFACE, law, period=1e-3, duration=0.05)
+    assert law.trial_model is not None and law.trial_model.mode == "digital" and law.trial_model.substeps == 2
+    advance = PinocchioPlant(robot).start_trial(1e-3, 2)
+    q, v = np.array([0.1, -0.1]), np.zeros(2)
+    ctrl.start_trial()
+    for i in range(ctrl.samples):
+        tau = ctrl.step(i * ctrl.period, q, v)
+        q, v = advance(q, v, tau, np.zeros((5, 2)))
+    ctrl.end_trial()
+    assert np.all(np.isfinite(ctrl.memory)) and np.any(ctrl.memory != 0.0)
