@@ -52,16 +52,19 @@ def law_table(spec: str) -> dict[str, object]:
     return table
 
 
-PLANTS = ("payload", "mass_scale", "mujoco")
+PLANTS = ("payload", "mass_scale", "mujoco", "model")
 """``payload``: a point mass of 20 % of the arm's moving mass at the end effector (Pinocchio plant);
 ``mass_scale``: every link 20 % heavier (Pinocchio plant); ``mujoco``: the payload plant in MuJoCo with
-joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (MuJoCo only, the Python controller)."""
+joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (MuJoCo only, the Python controller);
+``model``: the plant is the controller's model (for scale)."""
 
 
 def plant_table(kind: str, mass: float) -> dict[str, object]:
     """The ``[plant]`` table of one plant kind (:data:`PLANTS`)."""
     if kind == "mass_scale":
         return {"mass_scale": 1.2}
+    if kind == "model":
+        return {}
     table: dict[str, object] = {"payload": round(0.2 * mass, 3)}
     if kind == "mujoco":
         table.update(engine="mujoco", damping=0.5, friction=1.0)
@@ -180,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plants", nargs="+", default=["payload", "mass_scale"], choices=PLANTS)
     ap.add_argument("--cost-duration", type=float, default=10.0)
     ap.add_argument("--skip-convergence", action="store_true")
+    ap.add_argument("--skip-cost", action="store_true")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("model_based.json"))
     args = ap.parse_args(argv)
     out: dict[str, object] = {"command": "python benchmarks/bench_model_based.py " + " ".join(sys.argv[1:])}
@@ -192,8 +196,9 @@ def main(argv: list[str] | None = None) -> int:
                     print(json.dumps(row), flush=True)
                     runs.append(row)
     out["convergence"] = runs
-    out["cost"] = cost(args.cost_duration)
-    print(json.dumps(out["cost"]), flush=True)
+    if not args.skip_cost:
+        out["cost"] = cost(args.cost_duration)
+        print(json.dumps(out["cost"]), flush=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.out}")
     return 0
