@@ -9,15 +9,16 @@ Between trials they linearise the finished trial's sampled closed loop on the co
 was simulated), which gives the lifted LTV map δy = G·δu from the memory on the samples to the output
 y = e (positions; with ``v_weight``, also ė) on the samples. With e_{k+1} ≈ e_k + G·(u_{k+1} − u_k):
 
-- ``gradient``: u_{k+1} = u_k − β·g, g = Gᵀ·Q·e_k (one backward adjoint pass), β = step·gᵀg / ‖G·g‖²_Q
-  (the exact line search on the model: one forward pass). On the model
-  ‖e_{k+1}‖²_Q = ‖e_k‖²_Q − step·(2 − step)·(gᵀg)²/‖G·g‖²_Q, so it decreases for 0 < step < 2.
+- ``gradient``: u_{k+1} = u_k − β·T²·g, g = Gᵀ·Q·e_k (one backward adjoint pass), T = M̄ by default
+  (the joints made comparable), β = step/λ̂ with λ̂ ≤ ‖G·T‖²_Q from a few power iterations (forward and
+  adjoint passes). The model's new error is checked (one forward pass); when it would grow, β is the
+  exact line search step·gᵀd/‖G·d‖²_Q, d = T²·g. So on the model ‖e_{k+1}‖_Q < ‖e_k‖_Q, 0 < step < 2.
 - ``norm_optimal``: u_{k+1} = argmin ‖e_{k+1}‖²_Q + ‖u_{k+1} − u_k‖²_R + ‖u_{k+1}‖²_S on the model,
   solved exactly by a backward Riccati sweep and a forward pass (O(N·n³),
   :meth:`~pdtilc_pin.linearise.LiftedSystem.norm_optimal`). On the model the cost of u_k itself
   bounds it, so ‖e_{k+1}‖²_Q ≤ ‖e_k‖²_Q + ‖u_k‖²_S (with S = 0: never worse than e_k).
 
-The sums run over the samples (the weights per sample; the step dt cancels). Weights, with
+The sums run over the samples (the weights per sample, zero before ``weight_from``; the step dt cancels). Weights, with
 M̄ the mean of M(q) over the configurations the run visits and ω_r = 2π·``bandwidth``::
 
     Q = q_weight (default I) [1/rad²],   Q_v = v_weight (default none) [s²/rad²],
