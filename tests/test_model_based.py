@@ -262,3 +262,15 @@ def test_a_controller_binds_an_unbound_law_for_a_real_robot_loop():
         q, v = advance(q, v, tau, np.zeros((5, 2)))
     ctrl.end_trial()
     assert np.all(np.isfinite(ctrl.memory)) and np.any(ctrl.memory != 0.0)
+
+
+def test_a_horizon_the_memory_estimate_refuses_is_refused_before_any_trial(monkeypatch):
+    monkeypatch.setenv("PDTILC_MEMORY_LIMIT_GB", "0.001")
+    x0 = np.zeros((1, 4))
+    robot, ref, law = _paper_law("norm_optimal", x0)
+    setup = TrialSetup.build(robot, ref, SURFACE, duration=3.0)
+    with pytest.raises(
+        p.MemoryLimitError, match=r"law 'norm_optimal' needs about [\d.e-]+ GiB for one update \(3001 samples"
+    ):
+        law.bind(trial_model(setup))
+    assert law.trial_model is None

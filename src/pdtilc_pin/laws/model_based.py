@@ -40,7 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..exceptions import ConfigError, ParameterError, ShapeError
+from .. import storage
+from ..exceptions import ConfigError, MemoryLimitError, ParameterError, ShapeError
 from ..linearise import LiftedSystem, linearise_digital, linearise_ideal
 from .base import (
     GAIN,
@@ -52,6 +53,7 @@ from .base import (
     Params,
     ParamSpec,
     QFilter,
+    TrialModel,
     gain_matrix,
 )
 from .pd import DEFAULT_OMEGA, DEFAULT_ZETA, pd_gains
@@ -63,6 +65,8 @@ __all__ = ["DEFAULT_BANDWIDTH_HZ", "GradientILC", "ModelBasedILC", "NormOptimalI
 
 DEFAULT_BANDWIDTH_HZ = 5.0
 """Default learning bandwidth f_r [Hz] of the norm-optimal input weight R = (ω_r²·M̄)⁻², ω_r = 2π·f_r."""
+UPDATE_FLOATS_PER_SAMPLE_N2 = 100
+"""Peak floats per sample per n² of one update (measured with tracemalloc on Panda: 92 digital, 73 ideal)."""
 DEFAULT_POWER_ITERATIONS = 4
 """Power iterations of GᵀQG per update for the gradient law's step β = step/λ̂ (warm-started)."""
 SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
@@ -145,6 +149,20 @@ class ModelBasedILC(LearningLaw):
         return out
 
     # -- between trials ----------------------------------------------------------------
+    def bind(self, model: TrialModel) -> None:
+        """Keep the trial's model, refusing a horizon whose update would not fit in memory (before any trial)."""
+        need = 8 * UPDATE_FLOATS_PER_SAMPLE_N2 * (model.grid.steps + 1) * self.n**2
+        cap = storage.memory_limit()
+        if need > cap:
+            raise MemoryLimitError(
+                f"law {self.name!r} needs about {need / 2**30:.3g} GiB for one update "
+                f"({model.grid.steps + 1} samples × {self.n} joints: the linearisation and the Riccati gains, O(N·n²)), above the limit of "
+                f"{cap / 2**30:.3g} GiB; use a shorter trial or a larger step (or raise ${storage.MEMORY_LIMIT_ENV})",
+                needed=need,
+                limit=cap,
+            )
+        super().bind(model)
+
     def lifted(self, memory: np.ndarray, trial: Trial) -> LiftedSystem:
         """G along ``trial`` (memory u_k) on the controller's model, as the trial was simulated."""
         model = self.trial_model
