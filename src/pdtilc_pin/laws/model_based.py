@@ -157,7 +157,8 @@ class ModelBasedILC(LearningLaw):
             raise MemoryLimitError(
                 f"law {self.name!r} needs about {need / 2**30:.3g} GiB for one update "
                 f"({model.grid.steps + 1} samples × {self.n} joints: the linearisation and the Riccati gains, "
-                f"O(N·n²)), above the limit of {cap / 2**30:.3g} GiB; use a shorter trial or a larger step (or raise ${storage.MEMORY_LIMIT_ENV})",
+                f"O(N·n²)), above the limit of {cap / 2**30:.3g} GiB; use a shorter trial or a larger step "
+                f"(or raise ${storage.MEMORY_LIMIT_ENV})",
                 needed=need,
                 limit=cap,
             )
