@@ -45,9 +45,14 @@ def test_every_law_states_its_model_use_and_every_fair_law_gets_the_same_bandwid
         "paper_consistent": "none",
         "arimoto_inverse": "update",
         "ct_ilc": "feedforward",
+        "gradient": "update",
+        "norm_optimal": "update",
     }
-    # One budget: Tc·max eig(M⁻¹·K_v) = 0.3 at Tc = 1 ms for every law but the paper's own gains.
-    fair = {name: law.feedback_bandwidth for name, law in laws.items() if name != "paper"}
+    # One budget: Tc·max eig(M⁻¹·K_v) = 0.3 at Tc = 1 ms for every law but the paper's own gains and
+    # the model-based laws' weak PD (their default weights assume it: laws/model_based.py).
+    weak = ("paper", "gradient", "norm_optimal")
+    fair = {name: law.feedback_bandwidth for name, law in laws.items() if name not in weak}
+    assert all(laws[name].feedback_bandwidth < 300.0 for name in weak)
     assert all(bw == pytest.approx(300.0, rel=1e-9) for bw in fair.values()), fair
     assert laws["paper"].feedback_bandwidth == pytest.approx(2.0)  # max eig(H2⁻¹·H1) of the derived gains
 

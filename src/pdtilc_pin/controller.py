@@ -39,7 +39,7 @@ import pinocchio as pin
 from ._validation import as_measured_vector, as_real
 from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
 from .laws import LearningLaw, Signals
-from .laws.base import eigenvalues_minv_times
+from .laws.base import TrialModel, eigenvalues_minv_times
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
@@ -106,6 +106,9 @@ class Controller:
         self._decay = surface.decay(t)
         self._data = robot.model.createData()
         self._K = np.asarray(law.acceleration_gain, dtype=float)
+        if law.needs_linearisation and law.trial_model is None:  # a real robot's loop: its model, digital
+            qd, vd, _ = sample_reference(reference, self.grid.half_times, n)
+            law.bind(TrialModel(robot, self.grid, qd, vd, "digital"))
         self.memory = np.zeros((self.samples, n))
         self.trials = 0
         self._log: dict[str, np.ndarray] | None = None

@@ -2,8 +2,9 @@
 
 Shipped: ``paper`` (:class:`PDTypeILC`), ``paper_consistent`` (:class:`SignConsistentPDILC`),
 ``arimoto`` (:class:`ArimotoILC`), ``pd`` (:class:`PDFeedback`),
-``computed_torque`` (:class:`ComputedTorque`), ``realisable``, ``arimoto_inverse``, ``ct_ilc``. A user's law joins the
-registry with :func:`register_law`.
+``computed_torque`` (:class:`ComputedTorque`), ``realisable`` (:class:`RealisablePTILC`),
+``arimoto_inverse``, ``ct_ilc``, ``gradient`` (:class:`GradientILC`), ``norm_optimal``
+(:class:`NormOptimalILC`). A user's law joins the registry with :func:`register_law`.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from .arimoto_inverse import ArimotoInverseILC
 from .base import MODEL_USES, FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
 from .computed_torque import ComputedTorque
 from .ct_ilc import ComputedTorqueILC
+from .model_based import GradientILC, NormOptimalILC
 from .paper import PDTypeILC
 from .paper_consistent import SignConsistentPDILC
 from .pd import PDFeedback
@@ -30,8 +32,10 @@ __all__ = [
     "ComputedTorque",
     "ComputedTorqueILC",
     "FeedbackForm",
+    "GradientILC",
     "LawContext",
     "LearningLaw",
+    "NormOptimalILC",
     "PDFeedback",
     "PDTypeILC",
     "QFilter",
@@ -55,6 +59,8 @@ LAWS: dict[str, type[LearningLaw]] = {
         SignConsistentPDILC,
         ArimotoInverseILC,
         ComputedTorqueILC,
+        GradientILC,
+        NormOptimalILC,
     )
 }
 """The registry: ``[law] type`` → law class."""
