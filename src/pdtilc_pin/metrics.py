@@ -6,15 +6,28 @@ All are computed from a :class:`~pdtilc_pin.simulate.Trial` on its sample grid.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .exceptions import ResultFormatError
+from .exceptions import ResultFormatError, ShapeError
+from .laws.base import LearningLaw, eigenvalues_minv_times
 from .simulate import Trial
 from .surface import PredefinedTimeSurface
 
-__all__ = ["DEFAULT_SETTLE_TOL", "DEFAULT_TRANSIENT_S", "TrialMetrics", "torque_steps", "trial_metrics"]
+if TYPE_CHECKING:
+    from .robot import Robot
+
+__all__ = [
+    "DEFAULT_SETTLE_TOL",
+    "DEFAULT_TRANSIENT_S",
+    "PLANT_RHO_STRIDE",
+    "TrialMetrics",
+    "plant_contraction",
+    "rho_against_plant",
+    "torque_steps",
+    "trial_metrics",
+]
 
 DEFAULT_SETTLE_TOL = 1e-3
 """|e| [rad] below which a joint counts as settled (measured settling time)."""
@@ -33,7 +46,10 @@ class TrialMetrics:
         rms_surface: RMS of S over the whole trial [rad/s].
         settling_time: first time after which |e| stays below ``settle_tol`` [s]
             (inf if never).
-        settling_bound: (2·Ts/π)·arctan(√(b/a)·|e0|^λ) for this trial's e(0) [s].
+        settling_bound: the settling time (|e| ≤ ``settle_tol`` for good) of the exact surface
+            dynamics S ≡ 0, ė = −φ(e) + S0·exp(−α·t), from this trial's e(0), ė(0) [s]
+            (:meth:`PredefinedTimeSurface.surface_settling_time`): what the run would measure on
+            the surface. Runs saved before it was computed so hold Theorem 2's t_s(e(0)).
         peak_torque: max |u| over the trial [N·m].
         peak_torque_after_transient: max |u| over [transient_s, T] [N·m] (NaN if T < transient_s).
         max_torque_step_after_transient: max |u(t_{i+1}) − u(t_i)| over samples t_i ≥ transient_s
@@ -135,7 +151,7 @@ def trial_metrics(
         max_error_after_ts=abs_e[after].max(axis=0).tolist(),
         rms_surface=np.sqrt(np.mean(trial.s**2, axis=0)).tolist(),
         settling_time=settling_times(trial.t, trial.e, settle_tol).tolist(),
-        settling_bound=surface.settling_time(trial.e[0]).tolist(),
+        settling_bound=surface.surface_settling_time(trial.e[0], trial.edot[0], float(settle_tol)).tolist(),
         peak_torque=np.abs(trial.u).max(axis=0).tolist(),
         peak_torque_after_transient=(
             np.abs(trial.u[late]).max(axis=0) if late.any() else np.full(trial.u.shape[1], np.nan)
@@ -146,3 +162,67 @@ def trial_metrics(
         max_torque_step_after_transient=step_max.tolist(),
         torque_variation_after_transient=variation.tolist(),
     )
+
+
+PLANT_RHO_STRIDE = 10
+"""Every how many samples :func:`rho_against_plant` evaluates M(q) when the plant differs from the model."""
+
+
+def plant_contraction(law: LearningLaw, model_mass: np.ndarray, plant_mass: np.ndarray) -> np.ndarray | None:
+    """The law's contraction factor with the plant's M beside the model's M̂ (stacks N×n×n), per sample.
+
+    A law may define ``plant_contraction(model_mass, plant_mass)`` itself; else:
+
+    - the realisable law (its update learns with M̂): ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) =
+      max |1 − γ·ν|, ν the eigenvalues of (M + Ka)⁻¹·(M̂ + Ka) (real and positive: generalised
+      eigenvalues of two SPD matrices); for M = s·M̂, Ka = 0 this is |1 − γ/s|;
+    - any other law with a factor (:meth:`LearningLaw.rho_matrix`): its factor is a function of
+      μ = eig(M⁻¹·R) only, so it is :meth:`LearningLaw.contraction` at μ of the plant's M;
+    - None when the law has no pointwise factor.
+    """
+    own = getattr(law, "plant_contraction", None)
+    if callable(own):
+        return np.asarray(own(model_mass, plant_mass), dtype=float)
+    from .laws.realisable import RealisablePTILC
+
+    if isinstance(law, RealisablePTILC):
+        nu = generalised_eigenvalues(model_mass + law.Ka, plant_mass + law.Ka)
+        return np.max(np.abs(1.0 - law.gamma * nu), axis=-1)
+    R = law.rho_matrix()
+    if R is None:
+        return None
+    return np.asarray(law.contraction(eigenvalues_minv_times(plant_mass, R)), dtype=float)
+
+
+def generalised_eigenvalues(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """ν with A·x = ν·B·x for SPD A, B (stacks …×n×n): the eigenvalues of B⁻¹·A, real, ascending.
+
+    B = L·Lᵀ (Cholesky); B⁻¹·A is similar to L⁻¹·A·L⁻ᵀ, which is symmetric.
+    """
+    L = np.linalg.cholesky(B)
+    X = np.linalg.solve(L, A)
+    Y = np.linalg.solve(L, np.swapaxes(X, -1, -2))
+    return np.linalg.eigvalsh(0.5 * (Y + np.swapaxes(Y, -1, -2)))
+
+
+def rho_against_plant(
+    law: LearningLaw, model: Robot, plant: Robot | None, trial: Trial, *, stride: int = PLANT_RHO_STRIDE
+) -> np.ndarray | None:
+    """The law's contraction factor along ``trial`` with the plant's M(q) [per evaluated sample]; None if it has none.
+
+    Computed after the trial from its q samples: M̂ = ``model``'s and M = ``plant``'s CRBA at every
+    ``stride``-th sample (and the last). ``plant`` None or the model itself: the trial's own ρ
+    (which the engines computed with the model's M at every sample).
+    """
+    if plant is None or plant is model:
+        rho = np.asarray(trial.rho, dtype=float)
+        return rho if np.any(np.isfinite(rho)) else None
+    if plant.nv != model.nv or trial.q.shape[1] != model.nv:
+        raise ShapeError(f"plant ({plant.nv} joints), model ({model.nv}) and trial ({trial.q.shape[1]}) differ")
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+        raise ShapeError(f"stride must be an integer >= 1, got {stride!r}")
+    index = np.unique(np.r_[np.arange(0, len(trial.q), stride), len(trial.q) - 1])
+    q = trial.q[index]
+    model_mass = np.array([model.mass_matrix(x) for x in q])
+    plant_mass = np.array([plant.mass_matrix(x) for x in q])
+    return plant_contraction(law, model_mass, plant_mass)

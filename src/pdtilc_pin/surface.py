@@ -9,9 +9,12 @@ With ``sig(x)^p = |x|^p·sign(x)`` and ``e = q − q_d`` [rad]::
     S(t)  = ė(t) + φ(e(t)) − S0·exp(−α·t)      (exponential dropped for t > tΔ)
     Ṡ(t)  = ë(t) + φ'(e)·ė(t) + α·S0·exp(−α·t)
 
-S(0) = 0 whatever the initial state. On S ≡ 0, once the exponential has died out,
-each joint obeys ė = −φ(e) and reaches e = 0 at
-``t_s(e0) = (2·Ts/π)·arctan(√(b/a)·|e0|^λ) < Ts``: Ts is the predefined time.
+S(0) = 0 whatever the initial state. Once the exponential has died out, S ≡ 0 means
+ė = −φ(e), which reaches e = 0 at ``t_s(e0) = (2·Ts/π)·arctan(√(b/a)·|e0|^λ) < Ts``: Ts is
+the least upper bound of t_s for that equation, the predefined time. It does not bound the
+settling of S ≡ 0 itself, which reads ė = −φ(e) + S0·exp(−α·t): the exponential first drives
+e away (for ė(0) = 1e12 rad/s from e(0) = 0 the paper's surface reaches e = 0 at ≈ 8.12 s,
+past Ts = 8 s). :meth:`PredefinedTimeSurface.surface_settling_time` integrates that equation.
 
 Regularisation. φ'(e) ~ |e|^(−λ) is unbounded at 0, and the law feeds it back through
 Ṡ (the H2·φ'(e)·ė term): with a fixed step dt the closed loop has a fast mode in which ė
@@ -51,7 +54,8 @@ class PredefinedTimeSurface:
     """Parameters of the time-varying predefined-time sliding surface.
 
     Attributes:
-        Ts: predefined time [s], the least upper bound of the settling time on S = 0.
+        Ts: predefined time [s], the least upper bound of t_s(e0) for ė = −φ(e) (S ≡ 0 once the
+            exponential has died out; the exponential can delay the settling past Ts).
         lam: exponent λ, 0 < λ < 1.
         a, b: positive weights of the low- and high-power terms.
         alpha: decay rate α of the initial-value term S0·exp(−α·t) [1/s].
@@ -164,6 +168,73 @@ class PredefinedTimeSurface:
         return np.asarray(eddot) + self.dphi(e) * edot + self.alpha * np.asarray(s0) * self.decay(t)
 
     def settling_time(self, e0: np.typing.ArrayLike) -> np.ndarray:
-        """Settling time on S = 0: (2·Ts/π)·arctan(√(b/a)·|e0|^λ) [s], element-wise, < Ts."""
+        """Theorem 2's time for ė = −φ(e) to reach 0 from e0: (2·Ts/π)·arctan(√(b/a)·|e0|^λ) [s], < Ts.
+
+        That is S ≡ 0 without its S0·exp(−α·t) term; with it, see :meth:`surface_settling_time`.
+        """
         ae = np.abs(np.asarray(e0, dtype=float))
         return 2.0 * self.Ts / math.pi * np.arctan(math.sqrt(self.b / self.a) * ae**self.lam)
+
+    def surface_settling_time(
+        self, e0: np.typing.ArrayLike, edot0: np.typing.ArrayLike, tol: float, *, neglect: float = 1e-9
+    ) -> np.ndarray:
+        """The time after which |e| ≤ ``tol`` for good on S ≡ 0, from e(0) = e0, ė(0) = ė0 [s], per joint.
+
+        S ≡ 0 is the scalar equation ė = −φ(e) + S0·w(t), S0 = ė0 + φ(e0), w = exp(−α·t) (0 after tΔ).
+        It is integrated (LSODA, rtol 1e-10) over [0, t1], t1 the time from which
+        |S0·w(t)| ≤ ``neglect``·φ(tol), and the last exit from |e| ≤ tol found on that span; from t1 on
+        the exponential is negligible and |e| = tol is a barrier (ė points inwards there), so if
+        |e(t1)| > tol the rest is Theorem 2's closed form t_s(e(t1)) − t_s(tol). This is the settling
+        a run on the surface shows; it exceeds Ts when |S0| is large (module docstring).
+
+        Raises:
+            ParameterError: tol not > 0, or e0 and ė0 of different shapes.
+
+        """
+        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (math.isfinite(tol) and tol > 0.0):
+            raise ParameterError(f"settling tolerance tol must be a number > 0 [rad], got {tol!r}")
+        e0a, ed0a = np.asarray(e0, dtype=float), np.asarray(edot0, dtype=float)
+        if e0a.shape != ed0a.shape:
+            raise ParameterError(f"e0 {e0a.shape} and edot0 {ed0a.shape} must have one shape")
+        e_flat, s0 = e0a.ravel(), self.initial_value(e0a, ed0a).ravel()
+        level = float(neglect * self.phi(float(tol)))
+        t1 = np.where(np.abs(s0) > level, np.log(np.maximum(np.abs(s0), level) / level) / self.alpha, 0.0)
+        if self.t_delta is not None:
+            t1 = np.minimum(t1, self.t_delta)
+        e_end, last_exit = e_flat.copy(), np.zeros(e_flat.shape)
+        moving = np.flatnonzero(t1 > 0.0)
+        if moving.size:
+            e_end[moving], last_exit[moving] = self._integrate_on_surface(e_flat[moving], s0[moving], t1[moving], tol)
+        closed = self.settling_time(e_end) - self.settling_time(tol)
+        out = np.where(np.abs(e_end) > tol, t1 + closed, last_exit)
+        return out.reshape(e0a.shape)
+
+    def _integrate_on_surface(
+        self, e0: np.ndarray, s0: np.ndarray, t1: np.ndarray, tol: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """e(t1) of ė = −φ(e) + S0·exp(−α·t) per entry, and the last time in [0, t1] that |e| came down to tol.
+
+        The entries are independent; they are integrated as one vector (LSODA) up to max t1.
+        The last time is 0 when |e| never exceeds tol on [0, t1].
+        """
+        from scipy.integrate import solve_ivp
+        from scipy.optimize import brentq
+
+        def rhs(t: float, y: np.ndarray) -> np.ndarray:
+            return -self.phi(y) + s0 * math.exp(-self.alpha * t)
+
+        end = float(t1.max())
+        sol = solve_ivp(rhs, (0.0, end), e0, method="LSODA", rtol=1e-10, atol=1e-6 * tol, dense_output=True)
+        if not sol.success:
+            raise ParameterError(f"the surface dynamics could not be integrated from e0 = {e0!r}, S0 = {s0!r}")
+        e_end = np.array([sol.sol(t)[j] for j, t in enumerate(t1)])
+        grid = np.linspace(0.0, end, 4001)
+        excess = np.abs(sol.sol(grid)) - tol
+        last = np.zeros(len(e0))
+        for j, tj in enumerate(t1):
+            above = np.flatnonzero((excess[j] > 0.0) & (grid < tj))
+            if len(above) == 0 or abs(e_end[j]) > tol:  # never above, or still above at t1 (closed form)
+                continue
+            i = int(above[-1])
+            last[j] = brentq(lambda t, j=j: abs(float(sol.sol(t)[j])) - tol, grid[i], min(grid[i + 1], tj), xtol=1e-12)
+        return e_end, last

@@ -8,8 +8,12 @@ and disturbance, built from one config; only the law changes. Per law and trial:
 - peak and RMS |u| over [transient, T] [N·m];
 
 and per law: the first trial whose worst joint's mean |e| after Ts is below 1e-3 and
-1e-5 rad, and whether that error decreases monotonically from trial 2 on (a rise of at most
-1 % from one trial to the next allowed: rounding at the error floor).
+1e-5 rad, whether that error decreases monotonically from trial 2 on (a rise of at most
+1 % from one trial to the next allowed: rounding at the error floor), how the law uses the
+model (none, in the update, as a feedforward), its in-trial feedback bandwidth [rad/s], and
+its contraction factor ρ (max over every trial) computed with the controller's model M̂ and,
+beside it, with the plant's M (:func:`pdtilc_pin.metrics.rho_against_plant`): they differ
+only when the plant does (digital mode with ``[plant]`` payload or mass scale).
 """
 
 from __future__ import annotations
@@ -25,12 +29,22 @@ import numpy as np
 from ..exceptions import ConfigError, DivergenceError
 from ..laws import LAWS
 from ..learning import ProgressPrinter
+from ..metrics import rho_against_plant
 from ..results import ILCResult
 from .config import ExperimentConfig
-from .experiment import build_experiment, run_built
-from .report import _cell, _fmt
+from .experiment import Experiment, build_experiment, run_built
+from .report import _cell, _fmt, bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
-__all__ = ["THRESHOLDS", "Comparison", "LawOutcome", "compare_laws", "comparison_table", "write_comparison"]
+__all__ = [
+    "COLUMNS",
+    "THRESHOLDS",
+    "Comparison",
+    "LawOutcome",
+    "compare_laws",
+    "comparison_rows",
+    "comparison_table",
+    "write_comparison",
+]
 
 THRESHOLDS = (1e-3, 1e-5)
 """Errors [rad] whose first trial below is reported (worst joint's mean |e| after Ts)."""
@@ -48,7 +62,10 @@ class LawOutcome:
         linf_error, peak_torque, rms_torque: per trial and joint; trials_to: threshold →
         first trial (1-based) below it, or None; monotone_from_2: the worst joint's error
         never rises from trial 2 on; diverged: the divergence message, or None; wall_s:
-        wall time of the run [s].
+        wall time of the run [s]; label: the table's row label; model_use: "none",
+        "in the update" or "feedforward"; feedback_bandwidth: in-trial feedback bandwidth
+        [rad/s] (None: no in-trial feedback); rho_model, rho_plant: per trial, max of the law's
+        contraction factor with the controller's M̂ and with the plant's M (empty: no factor).
 
     """
 
@@ -63,6 +80,11 @@ class LawOutcome:
     monotone_from_2: bool
     diverged: str | None
     wall_s: float
+    label: str = ""
+    model_use: str = "n/a"
+    feedback_bandwidth: float | None = None
+    rho_model: list[float] = field(default_factory=list)
+    rho_plant: list[float] = field(default_factory=list)
     result: ILCResult | None = field(default=None, repr=False)
 
     def to_dict(self) -> dict[str, object]:
@@ -98,7 +120,20 @@ def parse_laws(text: str) -> list[str]:
     return names
 
 
-def _outcome(name: str, result: ILCResult, diverged: str | None, wall: float) -> LawOutcome:
+def _rho_columns(exp: Experiment, result: ILCResult) -> tuple[list[float], list[float]]:
+    """Per trial, max ρ with the model's M̂ and with the plant's M (both empty when the law has none)."""
+    model, plant = [], []
+    for trial in result.trials:
+        own = np.asarray(trial.rho, dtype=float)
+        against = rho_against_plant(exp.law, exp.robot, exp.plant, trial)
+        if against is None or not np.any(np.isfinite(own)):
+            return [], []
+        model.append(float(np.max(own)))
+        plant.append(float(np.max(against)))
+    return model, plant
+
+
+def _outcome(name: str, result: ILCResult, diverged: str | None, wall: float, exp: Experiment) -> LawOutcome:
     mae, l2, linf, peak, rms = [], [], [], [], []
     for trial, metrics in zip(result.trials, result.metrics):
         dt = float(trial.t[1] - trial.t[0])
@@ -112,8 +147,25 @@ def _outcome(name: str, result: ILCResult, diverged: str | None, wall: float) ->
     trials_to = {f"{thr:g}": (int(np.argmax(worst < thr)) + 1 if np.any(worst < thr) else None) for thr in THRESHOLDS}
     monotone = bool(len(worst) < 3 or np.all(worst[2:] <= worst[1:-1] * (1.0 + MONOTONE_TOLERANCE)))
     params = result.meta.get("law") or {}
+    rho_model, rho_plant = _rho_columns(exp, result)
     return LawOutcome(
-        name, dict(params), mae, l2, linf, peak, rms, trials_to, monotone and diverged is None, diverged, wall, result
+        name,
+        dict(params),
+        mae,
+        l2,
+        linf,
+        peak,
+        rms,
+        trials_to,
+        monotone and diverged is None,
+        diverged,
+        wall,
+        law_label(name, exp.law),
+        model_use_text(exp.law),
+        feedback_bandwidth(exp.law),
+        rho_model,
+        rho_plant,
+        result,
     )
 
 
@@ -151,39 +203,62 @@ def compare_laws(
         except DivergenceError as err:
             result = err.partial if err.partial is not None else ILCResult()
             diverged = str(err)
-        outcome = _outcome(name, result, diverged, time.perf_counter() - start)
+        outcome = _outcome(name, result, diverged, time.perf_counter() - start, exp)
         outcomes.append(outcome)
         if on_result is not None:
             on_result(outcome)
     return Comparison(outcomes, setup, notes)
 
 
-def comparison_table(comparison: Comparison) -> str:
-    """Markdown: one row per law, the last trial's figures (worst joint) and trials to thresholds."""
-    head = [
-        "law",
-        "mean|e| after Ts, last trial [rad]",
-        "‖e‖∞ last trial [rad]",
-        "peak |u| after transient [N·m]",
-        "RMS u after transient [N·m]",
-        *(f"trials to {thr:g} rad" for thr in THRESHOLDS),
-        f"monotone from trial 2 (±{MONOTONE_TOLERANCE:.0%})",
-    ]
-    lines = ["| " + " | ".join(_cell(h) for h in head) + " |", "|" + "---|" * len(head)]
+COLUMNS = (
+    "law",
+    "uses the model",
+    "feedback bandwidth [rad/s]",
+    "mean|e| after Ts, last trial [rad]",
+    "‖e‖∞ last trial [rad]",
+    "peak |u| after transient [N·m]",
+    "RMS u after transient [N·m]",
+    *(f"trials to {thr:g} rad" for thr in THRESHOLDS),
+    f"monotone from trial 2 (±{MONOTONE_TOLERANCE:.0%})",
+    "max ρ (model)",
+    "max ρ (plant)",
+)
+"""The comparison table's columns (console and Markdown)."""
+
+
+def _rho_text(values: list[float]) -> str:
+    return f"{max(values):.4f}" if values else "—"
+
+
+def comparison_rows(comparison: Comparison) -> list[list[str]]:
+    """One row of cells per law (the columns of :data:`COLUMNS`): the last trial's figures (worst joint)."""
+    rows = []
     for o in comparison.outcomes:
+        law = [o.label or o.law, o.model_use, bandwidth_text(o.feedback_bandwidth)]
+        rho = [_rho_text(o.rho_model), _rho_text(o.rho_plant)]
         if not o.mae_after_ts:
-            cells = [o.law, "diverged in trial 1", "", "", "", "", "", "no"]
-        else:
-            cells = [
-                o.law + (" (diverged)" if o.diverged else ""),
+            rows.append([*law, "diverged in trial 1", "", "", "", "", "", "no", *rho])
+            continue
+        rows.append(
+            [
+                law[0] + (" (diverged)" if o.diverged else ""),
+                *law[1:],
                 _fmt(max(o.mae_after_ts[-1])),
                 _fmt(max(o.linf_error[-1])),
                 f"{max(o.peak_torque[-1]):.1f}",
                 f"{max(o.rms_torque[-1]):.1f}",
                 *(str(o.trials_to[f"{thr:g}"] or "never") for thr in THRESHOLDS),
                 "yes" if o.monotone_from_2 else "no",
+                *rho,
             ]
-        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+        )
+    return rows
+
+
+def comparison_table(comparison: Comparison) -> str:
+    """Markdown: one row per law, the last trial's figures (worst joint) and trials to thresholds."""
+    lines = ["| " + " | ".join(_cell(h) for h in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in comparison_rows(comparison)]
     return "\n".join(lines)
 
 
@@ -196,7 +271,9 @@ def plot_comparison(comparison: Comparison, path: Path) -> Path:
         if not o.mae_after_ts:
             continue
         worst = [max(row) for row in o.mae_after_ts]
-        ax.semilogy(range(1, len(worst) + 1), worst, marker="os^vD<>ph"[c % 9], color=f"C{c}", label=o.law)
+        ax.semilogy(
+            range(1, len(worst) + 1), worst, marker="os^vD<>ph"[c % 9], color=f"C{c % 10}", label=o.label or o.law
+        )
     for thr in THRESHOLDS:
         ax.axhline(thr, color="0.5", lw=0.8, ls=":")
     ax.set_xlabel("trial k")

@@ -9,11 +9,53 @@ from pathlib import Path
 
 import numpy as np
 
+from ..laws import LearningLaw, PDTypeILC
 from ..metrics import TrialMetrics
 from ..results import ILCResult
 from ..surface import DEFAULT_STEP_GAIN, PredefinedTimeSurface
 
-__all__ = ["Claim", "console_table", "definitions", "format_gain", "markdown_table", "settling_verdict", "write_report"]
+__all__ = [
+    "MODEL_USE_TEXT",
+    "Claim",
+    "bandwidth_text",
+    "console_table",
+    "definitions",
+    "format_gain",
+    "law_label",
+    "markdown_table",
+    "model_use_text",
+    "settling_verdict",
+    "write_report",
+]
+
+MODEL_USE_TEXT = {"none": "none", "update": "in the update", "feedforward": "feedforward"}
+"""How the compare and robustness tables write a law's ``model_use``."""
+
+
+def model_use_text(law: LearningLaw) -> str:
+    """The law's use of the model as the tables write it: none, in the update, feedforward."""
+    use = getattr(law, "model_use", None)  # interim: until the laws expose it
+    return MODEL_USE_TEXT.get(str(use), "n/a")
+
+
+def feedback_bandwidth(law: LearningLaw) -> float | None:
+    """The law's in-trial feedback bandwidth [rad/s], None without in-trial feedback."""
+    value = getattr(law, "feedback_bandwidth", None)  # interim: until the laws expose it
+    return None if value is None else float(value)
+
+
+def bandwidth_text(value: float | None) -> str:
+    """A bandwidth [rad/s] cell: 3 significant digits, "—" for no in-trial feedback."""
+    return "—" if value is None else f"{value:.3g}"
+
+
+def law_label(name: str, law: LearningLaw | None) -> str:
+    """The law's row label: its registry name, "(paper's gains)" when it is the paper's law with Table 2's gains."""
+    if isinstance(law, PDTypeILC) and law.n == 2:
+        paper = PDTypeILC.paper()
+        if np.array_equal(law.H1, paper.H1) and np.array_equal(law.H2, paper.H2):
+            return f"{name} (paper's gains)"
+    return name
 
 
 @dataclass(frozen=True)
@@ -49,7 +91,7 @@ def _rows(result: ILCResult) -> tuple[list[str], list[list[str]]]:
     n = result.mae_after_ts.shape[1]
     head = ["trial"]
     head += [f"mean|e| after Ts j{j + 1} [rad]" for j in range(n)]
-    head += ["max|e| after Ts [rad]", "settling [s] (bound)", "peak |u| after transient [N·m]", "max ρ"]
+    head += ["max|e| after Ts [rad]", "settling [s] (on S ≡ 0)", "peak |u| after transient [N·m]", "max ρ"]
     head += ["peak |u| [N·m]", "max step |Δu| after transient [N·m]", "TV(u) after transient [N·m]"]
     rows = []
     for k, m in enumerate(result.metrics, start=1):
@@ -146,8 +188,10 @@ def definitions(result: ILCResult) -> str:
         [
             "- **after Ts**: over the samples t ∈ [Ts, T], Ts the predefined time of the surface.",
             f"- **settling**: the first time after which |e| ≤ {m.settle_tol:g} rad for the rest of the trial "
-            '("never" if the trial ends above it), per joint; in brackets the bound '
-            "t_s(e(0)) = (2·Ts/π)·arctan(√(b/a)·|e(0)|^λ) of Theorem 2 for that trial's e(0).",
+            '("never" if the trial ends above it), per joint; in brackets the same figure for the exact '
+            "surface dynamics S ≡ 0, ė = −φ(e) + S0·exp(−α·t), integrated from that trial's e(0), ė(0): what the "
+            "trial would show on the surface. It is not Theorem 2's t_s(e(0)) < Ts, which drops the S0 term, "
+            "and it can exceed Ts when |S0| is large.",
             f"- **after transient**: over t ∈ [{m.transient_s:g} s, T]; the first {m.transient_s:g} s are left out.",
             "- **ρ**: ρ((I − B·H2)⁻¹) with B = M⁻¹(q(t)), the inverse mass matrix along the trial "
             "(the input matrix of the plant q̈ = M⁻¹·(u + d − h)); Theorem 3 needs ρ < 1 at every sample.",

@@ -11,9 +11,12 @@ Scenarios, each a change of the experiment's config (the "+" ones on top of "dig
 - ``+ non-repetitive d``: a random sinusoid per joint, new every trial, of 5 % of the mean peak
   inverse-dynamics torque.
 
-Per cell: converged (every joint's mean |e| after Ts below ``tol`` at the last trial, no
+Per cell: how the law uses the model (none, in the update, feedforward) and its in-trial feedback
+bandwidth [rad/s]; converged (every joint's mean |e| after Ts below ``tol`` at the last trial, no
 divergence), the final error (max over joints of the last trial's mean |e| after Ts), the first
-trial from which every joint stays below ``tol``, and the last trial's peak |u| after the transient.
+trial from which every joint stays below ``tol``, the last trial's peak |u| after the transient, and
+the law's contraction factor ρ (max over every trial) with the controller's model M̂ and with the
+plant's M (they differ in the payload scenario: :func:`pdtilc_pin.metrics.rho_against_plant`).
 """
 
 from __future__ import annotations
@@ -29,8 +32,10 @@ import numpy as np
 
 from ..exceptions import DivergenceError
 from ..laws import LAWS
+from ..metrics import rho_against_plant
 from .config import ExperimentConfig
-from .experiment import build_experiment, run_experiment
+from .experiment import build_experiment, run_built
+from .report import bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
 __all__ = ["CONVERGED_TOL", "SCENARIOS", "RobustnessRow", "robustness_table", "run_robustness", "write_robustness"]
 
@@ -71,7 +76,12 @@ SCENARIOS: tuple[Scenario, ...] = (
 
 @dataclass(frozen=True)
 class RobustnessRow:
-    """One cell of the table (JSON-ready)."""
+    """One cell of the table (JSON-ready).
+
+    ``label``: the row's law label; ``model_use``: none / in the update / feedforward;
+    ``feedback_bandwidth``: [rad/s], None without in-trial feedback; ``rho_model``, ``rho_plant``:
+    max over every trial of the law's contraction factor with M̂ and with the plant's M (NaN: none).
+    """
 
     scenario: str
     law: str
@@ -81,6 +91,11 @@ class RobustnessRow:
     trials_to_tol: int | None
     peak_torque: float
     note: str = ""
+    label: str = ""
+    model_use: str = "n/a"
+    feedback_bandwidth: float | None = None
+    rho_model: float = math.nan
+    rho_plant: float = math.nan
 
 
 def peak_inverse_dynamics(config: ExperimentConfig) -> tuple[np.ndarray, float]:
@@ -115,10 +130,24 @@ def run_robustness(
 
 
 def _cell(scenario: str, law: str, cfg: ExperimentConfig) -> RobustnessRow:
+    exp = build_experiment(cfg)
+    described: dict[str, Any] = {
+        "label": law_label(law, exp.law),
+        "model_use": model_use_text(exp.law),
+        "feedback_bandwidth": feedback_bandwidth(exp.law),
+    }
     try:
-        _, result = run_experiment(cfg, progress=None)
+        result = run_built(exp, progress=None)
     except DivergenceError as err:
-        return RobustnessRow(scenario, law, False, err.trial, math.inf, None, math.nan, str(err).split(":")[0])
+        return RobustnessRow(
+            scenario, law, False, err.trial, math.inf, None, math.nan, str(err).split(":")[0], **described
+        )
+    rho_model, rho_plant = math.nan, math.nan
+    for trial in result.trials:
+        against = rho_against_plant(exp.law, exp.robot, exp.plant, trial)
+        if against is not None and np.any(np.isfinite(trial.rho)):
+            rho_model = float(np.nanmax([rho_model, np.nanmax(trial.rho)]))
+            rho_plant = float(np.nanmax([rho_plant, np.nanmax(against)]))
     mae = result.mae_after_ts
     below = np.all(mae < CONVERGED_TOL, axis=1)
     first = next((k + 1 for k in range(len(below)) if below[k:].all()), None)
@@ -131,31 +160,46 @@ def _cell(scenario: str, law: str, cfg: ExperimentConfig) -> RobustnessRow:
         float(mae[-1].max()),
         first,
         float(np.nanmax(peak)) if np.any(np.isfinite(peak)) else math.nan,
+        rho_model=rho_model,
+        rho_plant=rho_plant,
+        **described,
     )
+
+
+def _rho_text(value: float) -> str:
+    return f"{value:.4f}" if math.isfinite(value) else "—"
 
 
 def _line(row: RobustnessRow) -> str:
+    law = f"{row.scenario:<20} {row.label or row.law:<24} model {row.model_use:<13} bandwidth "
+    law += f"{bandwidth_text(row.feedback_bandwidth):<6}"
     if row.diverged_at_trial is not None:
-        return f"{row.scenario:<20} {row.law:<16} diverged in trial {row.diverged_at_trial}"
+        return f"{law} diverged in trial {row.diverged_at_trial}"
     return (
-        f"{row.scenario:<20} {row.law:<16} {'converged' if row.converged else 'not converged':<14} "
-        f"final {row.final_error:.3g} rad, to 1e-3 rad: {row.trials_to_tol or '—'}, peak {row.peak_torque:.4g} N·m"
+        f"{law} {'converged' if row.converged else 'not converged':<14} "
+        f"final {row.final_error:.3g} rad, to 1e-3 rad: {row.trials_to_tol or '—'}, peak {row.peak_torque:.4g} N·m, "
+        f"max ρ model {_rho_text(row.rho_model)} plant {_rho_text(row.rho_plant)}"
     )
+
+
+TABLE_HEAD = (
+    "| scenario | law | uses the model | feedback bandwidth [rad/s] | converged | final mean \\|e\\| after Ts [rad] "
+    "| trials to 1e-3 rad | peak \\|u\\| [N·m] | max ρ (model) | max ρ (plant) |"
+)
 
 
 def robustness_table(rows: list[RobustnessRow]) -> str:
     """A Markdown table, one line per scenario × law."""
-    lines = [
-        "| scenario | law | converged | final mean \\|e\\| after Ts [rad] | trials to 1e-3 rad | peak \\|u\\| [N·m] |",
-        "|---|---|---|---|---|---|",
-    ]
+    lines = [TABLE_HEAD, "|" + "---|" * TABLE_HEAD.count(" | ") + "---|"]
     for r in rows:
+        law = f"| {r.scenario} | {r.label or r.law} | {r.model_use} | {bandwidth_text(r.feedback_bandwidth)} |"
         if r.diverged_at_trial is not None:
-            lines.append(f"| {r.scenario} | {r.law} | diverged (trial {r.diverged_at_trial}) | — | — | — |")
+            lines.append(f"{law} diverged (trial {r.diverged_at_trial}) | — | — | — | — | — |")
             continue
         lines.append(
-            f"| {r.scenario} | {r.law} | {'yes' if r.converged else 'no'} | {r.final_error:.2e} | "
-            f"{r.trials_to_tol if r.trials_to_tol is not None else '—'} | {r.peak_torque:.4g} |"
+            f"{law} {'yes' if r.converged else 'no'} | {r.final_error:.2e} | "
+            f"{r.trials_to_tol if r.trials_to_tol is not None else '—'} | {r.peak_torque:.4g} | "
+            f"{_rho_text(r.rho_model)} | {_rho_text(r.rho_plant)} |"
         )
     return "\n".join(lines)
 
@@ -173,7 +217,7 @@ def write_robustness(rows: list[RobustnessRow], out: Path, *, meta: dict[str, An
 
 def _jsonable(row: RobustnessRow) -> dict[str, Any]:
     d = dict(row.__dict__)
-    for k in ("final_error", "peak_torque"):
+    for k in ("final_error", "peak_torque", "rho_model", "rho_plant"):
         if not math.isfinite(d[k]):
             d[k] = str(d[k])
     return d
@@ -187,13 +231,14 @@ def _figure(rows: list[RobustnessRow], path: Path) -> None:
 
     scenarios = list(dict.fromkeys(r.scenario for r in rows))
     laws = list(dict.fromkeys(r.law for r in rows))
+    labels = [next(r.label or r.law for r in rows if r.law == law) for law in laws]
     grid = np.full((len(scenarios), len(laws)), np.nan)
     for r in rows:
         value = 1.0 if r.diverged_at_trial is not None else min(r.final_error, 1.0)
         grid[scenarios.index(r.scenario), laws.index(r.law)] = math.log10(max(value, 1e-9))
     fig, ax = plt.subplots(figsize=(1.6 * len(laws) + 3, 0.5 * len(scenarios) + 1.5))
     im = ax.imshow(grid, cmap="RdYlGn_r", vmin=-6, vmax=0, aspect="auto")
-    ax.set_xticks(range(len(laws)), laws)
+    ax.set_xticks(range(len(laws)), labels, rotation=30, ha="right")
     ax.set_yticks(range(len(scenarios)), scenarios)
     for r in rows:
         i, j = scenarios.index(r.scenario), laws.index(r.law)
