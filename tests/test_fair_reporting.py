@@ -1,0 +1,174 @@
+"""The fair comparison's reporting: the settling time of the exact surface dynamics, ρ against the plant,
+the model-use and bandwidth columns, Theorem 3's premise measured both ways."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import pdtilc_pin as p
+from pdtilc_pin.laws import LAWS, PDTypeILC, RealisablePTILC
+from pdtilc_pin.metrics import generalised_eigenvalues, plant_contraction, rho_against_plant
+from pdtilc_pin.sampled import plant_robot
+
+TOL = 1e-3
+
+
+@pytest.fixture(scope="module")
+def surface() -> p.PredefinedTimeSurface:
+    return p.PredefinedTimeSurface.paper()
+
+
+@pytest.mark.parametrize("e0", [1e-2, 0.3, 1.0, -2.0, 40.0])
+def test_surface_settling_without_s0_is_theorem_2(surface, e0):
+    """ė(0) = −φ(e(0)) makes S0 = 0: then S ≡ 0 is ė = −φ(e) and the time to tol is t_s(e0) − t_s(tol)."""
+    edot0 = -float(surface.phi(e0))
+    expected = float(surface.settling_time(e0) - surface.settling_time(TOL))
+    assert float(surface.surface_settling_time(e0, edot0, TOL)) == pytest.approx(expected, abs=1e-9)
+
+
+def _reference(surface, e0: float, edot0: float, tol: float) -> float:
+    """A fine-step DOP853 integration of ė = −φ(e) + S0·exp(−α·t) to the last entry into |e| ≤ tol.
+
+    It stops at the first entry after which the exponential can no longer push e out (|S0·w| < φ(tol)).
+    """
+    s0 = edot0 + float(surface.phi(e0))
+    quiet = max(0.0, math.log(max(abs(s0), 1e-300) / float(surface.phi(tol))) / surface.alpha)
+
+    def inside(t, y):
+        return abs(y[0]) - tol if t > quiet else 1.0
+
+    inside.terminal = True
+    inside.direction = -1
+    if abs(e0) <= tol and abs(s0) <= float(surface.phi(tol)):
+        return 0.0
+    sol = solve_ivp(
+        lambda t, y: -surface.phi(y) + s0 * np.exp(-surface.alpha * t),
+        (0.0, 3 * surface.Ts),
+        [e0],
+        method="DOP853",
+        rtol=1e-11,
+        atol=1e-12,
+        max_step=1e-3,
+        events=inside,
+        dense_output=True,
+    )
+    assert sol.status == 1
+    if abs(float(sol.sol(quiet)[0])) <= tol:  # inside at the quiet time: the last exit came before it
+        grid = np.linspace(0.0, quiet, 200001)
+        above = np.flatnonzero(np.abs(sol.sol(grid)[0]) > tol)
+        return float(grid[above[-1]]) if len(above) else 0.0
+    return float(sol.t_events[0][0])
+
+
+@pytest.mark.parametrize("e0, edot0", [(1.0, 0.0), (2.0, -5.0), (-3.0, 4.0), (5e-4, 3.0), (0.0, 50.0)])
+def test_surface_settling_matches_a_fine_step_reference(surface, e0, edot0):
+    ours = float(surface.surface_settling_time(e0, edot0, TOL))
+    assert ours == pytest.approx(_reference(surface, e0, edot0, TOL), abs=2e-5)
+
+
+def test_surface_settling_can_exceed_ts(surface):
+    """ė(0) = 1e12 rad/s from e(0) = 0: e = 0 (to 1e-12 rad) arrives at 8.117 s > Ts = 8 s."""
+    late = float(surface.surface_settling_time(0.0, 1e12, 1e-12))
+    assert late == pytest.approx(8.117, abs=1e-3) and late > surface.Ts
+    assert np.all(surface.settling_time(np.array([0.0, 1e3, 1e8])) < surface.Ts)  # Theorem 2's t_s stays below
+
+
+def test_surface_settling_is_vectorised_and_checks_tol(surface):
+    e0, edot0 = np.array([1.0, -2.0, 0.5]), np.array([0.0, 3.0, -1.0])
+    both = surface.surface_settling_time(e0, edot0, TOL)
+    one = [float(surface.surface_settling_time(a, b, TOL)) for a, b in zip(e0, edot0)]
+    np.testing.assert_allclose(both, one, atol=1e-6)
+    with pytest.raises(p.ParameterError, match=r"tol must be a number > 0 \[rad\], got 0\.0"):
+        surface.surface_settling_time(1.0, 0.0, 0.0)
+    with pytest.raises(p.ParameterError, match="one shape"):
+        surface.surface_settling_time([1.0, 2.0], [0.0], TOL)
+
+
+def test_trial_metrics_report_the_surface_settling_time():
+    result = p.run_ilc(
+        p.load_robot("two_link"),
+        p.SinusoidReference.paper(),
+        p.PredefinedTimeSurface.paper(Ts=1.0),
+        PDTypeILC.paper(),
+        trials=1,
+        duration=1.5,
+        seed=3,
+    )
+    trial, surface = result.trials[0], result.surface
+    expected = surface.surface_settling_time(trial.e[0], trial.edot[0], result.metrics[0].settle_tol)
+    np.testing.assert_allclose(result.settling_bound[0], expected)
+
+
+# -- ρ against the plant ---------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def arm() -> p.Robot:
+    return p.load_robot("two_link")
+
+
+def _trial_at(q: np.ndarray) -> p.simulate.Trial:
+    n, m = q.shape[1], len(q)
+    z = np.zeros((m, n))
+    return p.simulate.Trial(
+        t=np.linspace(0, 1, m), q=q, v=z, qdd=z, u=z, e=z, edot=z, s=z, sdot=z, rho=np.zeros(m),
+        x0=np.zeros(2 * n), s0=np.zeros(n),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("scale, gamma", [(1.2, 1.0), (1.25, 0.5), (0.8, 1.5)])
+def test_realisable_plant_rho_for_a_mass_scale_is_closed_form(arm, scale, gamma):
+    """M = s·M̂ (every link s times heavier): ρ(I − γ·M̂·M⁻¹) = |1 − γ/s| at every configuration."""
+    law = RealisablePTILC(arm, Ks=[100.0, 20.0], gamma=gamma)
+    q = np.c_[np.linspace(-2, 2, 25), np.linspace(3, -3, 25)]
+    rho = rho_against_plant(law, arm, plant_robot(arm, mass_scale=scale), _trial_at(q), stride=1)
+    np.testing.assert_allclose(rho, abs(1.0 - gamma / scale), rtol=1e-9)
+    assert float(law.contraction(np.ones((1, 2)))[0]) == pytest.approx(abs(1 - gamma))  # the model's: blind to s
+
+
+def test_paper_law_plant_rho_uses_the_plants_mass(arm):
+    """A model-free factor, ρ((I − M⁻¹·H2)⁻¹) = max 1/|1 − μ|: with M = s·M̂, μ_plant = μ_model / s."""
+    law = PDTypeILC.paper()
+    q = np.c_[np.linspace(-1, 1, 7), np.linspace(0.5, 2.5, 7)]
+    masses = np.array([arm.mass_matrix(x) for x in q])
+    mu = p.laws.base.eigenvalues_minv_times(masses, law.H2)
+    rho = rho_against_plant(law, arm, plant_robot(arm, mass_scale=1.5), _trial_at(q), stride=1)
+    np.testing.assert_allclose(rho, np.max(1.0 / np.abs(1.0 - mu / 1.5), axis=-1), rtol=1e-9)
+
+
+def test_plant_rho_is_the_trials_own_without_mismatch(arm):
+    trial = _trial_at(np.zeros((4, 2)))
+    trial.rho[:] = [0.1, 0.3, 0.2, 0.0]
+    law = PDTypeILC.paper()
+    np.testing.assert_array_equal(rho_against_plant(law, arm, None, trial), trial.rho)
+    np.testing.assert_array_equal(rho_against_plant(law, arm, arm, trial), trial.rho)
+    assert plant_contraction(LAWS["pd"].from_params({}, _ctx(arm)), np.eye(2)[None], np.eye(2)[None]) is None
+
+
+def _ctx(arm):
+    return p.laws.LawContext(arm, np.zeros((3, 2)))
+
+
+def test_realisable_plant_rho_with_a_payload_on_the_paper_arm(arm):
+    """20 % of the arm's mass at the tip: ρ(I − M̂·M⁻¹) = 1 − min ν(M⁻¹·M̂) ≈ 0.55 along q_d = [sin 3t, cos 3t]."""
+    law = RealisablePTILC(arm, Ks=[100.0, 20.0])
+    t = np.linspace(0.0, 2 * np.pi / 3, 61)
+    q = np.c_[np.sin(3 * t), np.cos(3 * t)]
+    plant = plant_robot(arm, payload=0.2 * arm.total_mass)
+    rho = rho_against_plant(law, arm, plant, _trial_at(q), stride=1)
+    nu = generalised_eigenvalues(
+        np.array([arm.mass_matrix(x) for x in q]), np.array([plant.mass_matrix(x) for x in q])
+    )
+    np.testing.assert_allclose(rho, 1.0 - nu[:, 0], rtol=1e-12)
+    assert 0.54 < rho.min() and rho.max() < 0.56
+
+
+def test_generalised_eigenvalues_are_those_of_b_inverse_a():
+    rng = np.random.default_rng(1)
+    X, Y = rng.normal(size=(2, 3, 3))
+    A, B = X @ X.T + np.eye(3), Y @ Y.T + np.eye(3)
+    np.testing.assert_allclose(generalised_eigenvalues(A, B), np.sort(np.linalg.eigvals(np.linalg.solve(B, A)).real))
