@@ -1,7 +1,8 @@
 """Learning laws: one module per law, one registry (name → class) read by config, CLI, reports, tests.
 
-Shipped: ``paper`` (:class:`PDTypeILC`), ``arimoto`` (:class:`ArimotoILC`), ``pd``
-(:class:`PDFeedback`), ``computed_torque`` (:class:`ComputedTorque`). A user's law joins the
+Shipped: ``paper`` (:class:`PDTypeILC`), ``paper_consistent`` (:class:`SignConsistentPDILC`),
+``arimoto`` (:class:`ArimotoILC`), ``pd`` (:class:`PDFeedback`),
+``computed_torque`` (:class:`ComputedTorque`), ``realisable``, ``arimoto_inverse``, ``ct_ilc``. A user's law joins the
 registry with :func:`register_law`.
 """
 
@@ -12,16 +13,22 @@ from typing import Any, TypeVar
 
 from ..exceptions import ConfigError
 from .arimoto import ArimotoILC
-from .base import FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
+from .arimoto_inverse import ArimotoInverseILC
+from .base import MODEL_USES, FeedbackForm, LawContext, LearningLaw, QFilter, Signals, gain_matrix
 from .computed_torque import ComputedTorque
+from .ct_ilc import ComputedTorqueILC
 from .paper import PDTypeILC
+from .paper_consistent import SignConsistentPDILC
 from .pd import PDFeedback
 from .realisable import RealisablePTILC
 
 __all__ = [
     "LAWS",
+    "MODEL_USES",
     "ArimotoILC",
+    "ArimotoInverseILC",
     "ComputedTorque",
+    "ComputedTorqueILC",
     "FeedbackForm",
     "LawContext",
     "LearningLaw",
@@ -29,6 +36,7 @@ __all__ = [
     "PDTypeILC",
     "QFilter",
     "RealisablePTILC",
+    "SignConsistentPDILC",
     "Signals",
     "gain_matrix",
     "get_law",
@@ -37,7 +45,17 @@ __all__ = [
 ]
 
 LAWS: dict[str, type[LearningLaw]] = {
-    cls.name: cls for cls in (PDTypeILC, ArimotoILC, PDFeedback, ComputedTorque, RealisablePTILC)
+    cls.name: cls
+    for cls in (
+        PDTypeILC,
+        ArimotoILC,
+        PDFeedback,
+        ComputedTorque,
+        RealisablePTILC,
+        SignConsistentPDILC,
+        ArimotoInverseILC,
+        ComputedTorqueILC,
+    )
 }
 """The registry: ``[law] type`` → law class."""
 
