@@ -160,9 +160,7 @@ def test_realisable_plant_rho_with_a_payload_on_the_paper_arm(arm):
     q = np.c_[np.sin(3 * t), np.cos(3 * t)]
     plant = plant_robot(arm, payload=0.2 * arm.total_mass)
     rho = rho_against_plant(law, arm, plant, _trial_at(q), stride=1)
-    nu = generalised_eigenvalues(
-        np.array([arm.mass_matrix(x) for x in q]), np.array([plant.mass_matrix(x) for x in q])
-    )
+    nu = generalised_eigenvalues(np.array([arm.mass_matrix(x) for x in q]), np.array([plant.mass_matrix(x) for x in q]))
     np.testing.assert_allclose(rho, 1.0 - nu[:, 0], rtol=1e-12)
     assert 0.54 < rho.min() and rho.max() < 0.56
 
@@ -172,3 +170,70 @@ def test_generalised_eigenvalues_are_those_of_b_inverse_a():
     X, Y = rng.normal(size=(2, 3, 3))
     A, B = X @ X.T + np.eye(3), Y @ Y.T + np.eye(3)
     np.testing.assert_allclose(generalised_eigenvalues(A, B), np.sort(np.linalg.eigvals(np.linalg.solve(B, A)).real))
+
+
+@pytest.mark.parametrize("law_name", ["ct_ilc", "arimoto_inverse"])
+def test_model_update_laws_plant_rho_for_a_mass_scale(arm, law_name):
+    """Their docstrings' ρ(I − γ·M̂·M⁻¹): |1 − γ/s| for M = s·M̂."""
+    q = np.c_[np.linspace(-2, 2, 9), np.linspace(3, -3, 9)]
+    law = LAWS[law_name].from_params({"gamma": 0.8}, p.laws.LawContext(arm, q))
+    rho = rho_against_plant(law, arm, plant_robot(arm, mass_scale=1.6), _trial_at(q), stride=1)
+    np.testing.assert_allclose(rho, 0.5, rtol=1e-9)
+
+
+# -- the tables ------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def digital_comparison():
+    """Digital mode, every link 1.25× heavier than the model, 2 trials: mismatch the model's ρ cannot see."""
+    from pdtilc_pin.app.compare import compare_laws
+    from pdtilc_pin.app.config import load_config, shipped_configs
+
+    config = load_config(shipped_configs()["paper"]).with_overrides(trials=2, mode="digital", mass_scale=1.25)
+    return compare_laws(config, ["realisable", "pd", "paper_consistent"], progress=False)
+
+
+def test_comparison_reports_model_use_bandwidth_and_plant_rho(digital_comparison):
+    from pdtilc_pin.app.compare import COLUMNS, comparison_table
+
+    by = {o.law: o for o in digital_comparison.outcomes}
+    real = by["realisable"]
+    assert real.model_use == "feedforward" and real.feedback_bandwidth is not None and real.feedback_bandwidth > 0
+    np.testing.assert_allclose(real.rho_model, 0.0)
+    np.testing.assert_allclose(real.rho_plant, abs(1 - 1 / 1.25), rtol=1e-9)  # γ = 1: |1 − γ/s| = 0.2
+    assert by["pd"].rho_model == [] and by["pd"].model_use == "none"
+    consistent = by["paper_consistent"]
+    assert consistent.model_use == "none" and len(consistent.rho_plant) == 2
+    assert np.all(np.array(consistent.rho_plant) > np.array(consistent.rho_model))  # heavier plant: smaller μ
+    table = comparison_table(digital_comparison)
+    head = table.splitlines()[0]
+    assert head.count(" | ") == len(COLUMNS) - 1 and "uses the model" in head and "feedback bandwidth [rad/s]" in head
+    row = next(line for line in table.splitlines() if line.startswith("| realisable |"))
+    assert "| feedforward |" in row and row.endswith("| 0.0000 | 0.2000 |")
+    assert "| — | — |" in next(line for line in table.splitlines() if line.startswith("| pd |"))
+    saved = digital_comparison.to_dict()["laws"][0]
+    assert {"model_use", "feedback_bandwidth", "rho_model", "rho_plant", "label"} <= set(saved)
+
+
+def test_the_paper_law_row_is_labelled_with_the_papers_gains(arm):
+    from pdtilc_pin.app.report import law_label
+
+    assert law_label("paper", PDTypeILC.paper()) == "paper (paper's gains)"
+    assert law_label("paper", PDTypeILC(H1=[1500.0, 800.0], H2=[1500.0, 401.0])) == "paper"
+    assert law_label("pd", None) == "pd"
+
+
+def test_robustness_rows_carry_the_new_columns():
+    from pdtilc_pin.app.config import load_config, shipped_configs
+    from pdtilc_pin.app.robustness import SCENARIOS, TABLE_HEAD, robustness_table, run_robustness
+
+    config = load_config(shipped_configs()["paper"]).with_overrides(trials=2)
+    payload = tuple(s for s in SCENARIOS if s.name == "+ 20 % payload")
+    rows = run_robustness(config, laws=("paper", "realisable"), scenarios=payload)
+    paper, real = rows
+    assert paper.diverged_at_trial == 1 and paper.label == "paper (paper's gains)" and paper.model_use == "none"
+    assert real.rho_model == pytest.approx(0.0) and real.rho_plant == pytest.approx(0.5505, abs=5e-4)
+    table = robustness_table(rows)
+    assert table.splitlines()[0] == TABLE_HEAD
+    assert table.splitlines()[-1].endswith("| 0.0000 | 0.5505 |")

@@ -173,9 +173,11 @@ def plant_contraction(law: LearningLaw, model_mass: np.ndarray, plant_mass: np.n
 
     A law may define ``plant_contraction(model_mass, plant_mass)`` itself; else:
 
-    - the realisable law (its update learns with M̂): ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) =
+    - the laws whose update learns through M̂ at rate γ (``realisable``, ``ct_ilc``,
+      ``arimoto_inverse``; their docstrings state the factor): ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) =
       max |1 − γ·ν|, ν the eigenvalues of (M + Ka)⁻¹·(M̂ + Ka) (real and positive: generalised
-      eigenvalues of two SPD matrices); for M = s·M̂, Ka = 0 this is |1 − γ/s|;
+      eigenvalues of two SPD matrices; Ka = 0 but for ``realisable``); for M = s·M̂, Ka = 0 this
+      is |1 − γ/s|;
     - any other law with a factor (:meth:`LearningLaw.rho_matrix`): its factor is a function of
       μ = eig(M⁻¹·R) only, so it is :meth:`LearningLaw.contraction` at μ of the plant's M;
     - None when the law has no pointwise factor.
@@ -183,14 +185,15 @@ def plant_contraction(law: LearningLaw, model_mass: np.ndarray, plant_mass: np.n
     own = getattr(law, "plant_contraction", None)
     if callable(own):
         return np.asarray(own(model_mass, plant_mass), dtype=float)
-    from .laws.realisable import RealisablePTILC
+    from .laws import ArimotoInverseILC, ComputedTorqueILC, RealisablePTILC
 
-    if isinstance(law, RealisablePTILC):
-        nu = generalised_eigenvalues(model_mass + law.Ka, plant_mass + law.Ka)
-        return np.max(np.abs(1.0 - law.gamma * nu), axis=-1)
     R = law.rho_matrix()
     if R is None:
         return None
+    if isinstance(law, (RealisablePTILC, ComputedTorqueILC, ArimotoInverseILC)):
+        Ka = getattr(law, "Ka", np.zeros((law.n, law.n)))
+        nu = generalised_eigenvalues(model_mass + Ka, plant_mass + Ka)
+        return np.max(np.abs(1.0 - law.gamma * nu), axis=-1)
     return np.asarray(law.contraction(eigenvalues_minv_times(plant_mass, R)), dtype=float)
 
 

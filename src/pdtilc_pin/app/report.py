@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..laws import LearningLaw, PDTypeILC
+from ..laws import MODEL_USES, LearningLaw, PDTypeILC
 from ..metrics import TrialMetrics
 from ..results import ILCResult
 from ..surface import DEFAULT_STEP_GAIN, PredefinedTimeSurface
@@ -28,19 +28,18 @@ __all__ = [
     "write_report",
 ]
 
-MODEL_USE_TEXT = {"none": "none", "update": "in the update", "feedforward": "feedforward"}
-"""How the compare and robustness tables write a law's ``model_use``."""
+MODEL_USE_TEXT = dict(zip(MODEL_USES, ("none", "in the update", "feedforward")))
+"""How the compare and robustness tables write a law's ``model_use`` (one of :data:`MODEL_USES`)."""
 
 
 def model_use_text(law: LearningLaw) -> str:
     """The law's use of the model as the tables write it: none, in the update, feedforward."""
-    use = getattr(law, "model_use", None)  # interim: until the laws expose it
-    return MODEL_USE_TEXT.get(str(use), "n/a")
+    return MODEL_USE_TEXT[law.model_use]
 
 
 def feedback_bandwidth(law: LearningLaw) -> float | None:
     """The law's in-trial feedback bandwidth [rad/s], None without in-trial feedback."""
-    value = getattr(law, "feedback_bandwidth", None)  # interim: until the laws expose it
+    value = law.feedback_bandwidth
     return None if value is None else float(value)
 
 
