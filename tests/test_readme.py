@@ -60,7 +60,24 @@ def test_readme_verdicts_quote_the_run(case1, text):
     s_before = max(float(np.abs(tr.s[tr.t < case1.surface.Ts]).max()) for tr in case1.trials[1:])
     assert f"|S| up to ≈ {s_before:.1g} rad/s" in bullets
     late = float(np.max(case1.settling_time[1:] - case1.settling_bound[1:]))
-    assert f"up to {late:.1f} s after t_s(e(0))" in bullets
+    assert f"up to {late:.1f} s after the exact surface dynamics S ≡ 0 would" in bullets
+    arrival = float(case1.surface.surface_settling_time(0.0, 1e12, 1e-12))
+    assert f"from ė(0) = 1e12 rad/s S ≡ 0 reaches e = 0 at {arrival:.3f} s > Ts" in bullets
+
+
+def _short(x: float) -> str:
+    return f"{x:.1e}".replace("e-0", "e-")
+
+
+def test_readme_states_theorem_3s_premise_measured_both_ways(case1, text):
+    """Random x0 (the paper's) against trial 1's x0 repeated: max |S| over t ≥ 0.1 s in trials 2–10."""
+    from pdtilc_pin.app.paper import identical_x0_run, surface_after
+
+    bullets = " ".join(_bullets(text).split())
+    rnd, same = surface_after(case1)[1:], surface_after(identical_x0_run(case1))[1:]
+    assert f"with the paper's random x0 it stays {rnd.min():.2g}–{rnd.max():.2g} rad/s" in bullets
+    assert f"it is {_short(same[0])} rad/s at trial 2 and at most {_short(same[1:].max())} rad/s after" in bullets
+    assert same[1:].max() < rnd.min() / 10
 
 
 def test_readme_comparison_table_is_pdtilc_compare_paper(text):
@@ -76,3 +93,19 @@ def test_readme_comparison_table_is_pdtilc_compare_paper(text):
 def test_readme_states_the_two_commands(text):
     assert "pip install . && pdtilc paper --out results/" in text
     assert 'pip install -e ".[test]" && python -m pytest' in text
+
+
+def test_readme_explains_arimotos_former_slowness_with_the_measured_reason(text):
+    """The figures of the arimoto bullet, from benchmarks/claims_study.json (`python benchmarks/claims_study.py`)."""
+    import json
+
+    study = json.loads((README.parent / "benchmarks" / "claims_study.json").read_text(encoding="utf-8"))
+    a = study["arimoto_omega10"]
+    worst = np.array(a["worst_mae_after_ts_random_x0"])
+    ratios = a["ratio_of_successive_trials"]
+    bullets = " ".join(text.split())
+    assert f"it needed {int(np.argmax(worst < 1e-3)) + 1} trials to reach 1e-3 rad" in bullets
+    assert f"agree with the random-x0 run to a relative {a['max_relative_difference']:.0e}" in bullets
+    assert f"rises from {ratios[0]:.2f} to {ratios[-1]:.2f}" in bullets
+    assert a["max_relative_difference"] < 1e-7  # the initial states are not the cause
+    assert study["surface_settling_edot0_1e12"] == pytest.approx(8.117, abs=1e-3)

@@ -20,9 +20,10 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +37,7 @@ from .experiment import Experiment, build_experiment, run_built
 from .report import _cell, _fmt, bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
 __all__ = [
+    "ABLATIONS",
     "COLUMNS",
     "THRESHOLDS",
     "Comparison",
@@ -51,6 +53,35 @@ THRESHOLDS = (1e-3, 1e-5)
 
 MONOTONE_TOLERANCE = 0.01
 """"Monotone" allows a rise of this fraction from one trial to the next (rounding at the floor)."""
+
+ABLATIONS: dict[str, tuple[tuple[dict[str, Any], str], ...]] = {
+    "realisable": (
+        ({"gamma": 0.0}, "learning off: the nominal feedforward and the feedback on S only"),
+        ({"feedforward": 0}, "feedforward off: model-free feedback, the model only in the update"),
+    ),
+}
+"""Variants run right after their law whenever it is compared: (parameters over its own, what it removes)."""
+
+
+def law_runs(laws: Sequence[str], *, ablations: bool = True) -> list[tuple[str, dict[str, Any]]]:
+    """(law, parameter changes) to run: each law, then its :data:`ABLATIONS` when ``ablations``."""
+    runs: list[tuple[str, dict[str, Any]]] = []
+    for name in laws:
+        runs.append((name, {}))
+        if ablations:
+            runs.extend((name, dict(change)) for change, _ in ABLATIONS.get(name, ()))
+    return runs
+
+
+def ablation_label(name: str, change: Mapping[str, Any]) -> str:
+    """``realisable (gamma = 0)``: the law and the parameters its ablation changes."""
+    return f"{name} ({', '.join(f'{k} = {v:g}' for k, v in change.items())})"
+
+
+def config_for(config: ExperimentConfig, name: str, change: Mapping[str, Any]) -> ExperimentConfig:
+    """The experiment with law ``name``, its parameters (from the config) changed by ``change``."""
+    cfg = config.for_law(name)
+    return replace(cfg, law_params={**cfg.law_params, **change}) if change else cfg
 
 
 @dataclass
@@ -175,13 +206,17 @@ def compare_laws(
     *,
     progress: bool = True,
     on_result: Callable[[LawOutcome], None] | None = None,
+    ablations: bool = True,
 ) -> Comparison:
-    """Run every law in ``laws`` on the experiment of ``config`` (same robot, reference, states)."""
+    """Run every law in ``laws`` on the experiment of ``config`` (same robot, reference, states).
+
+    ``ablations``: also run each law's :data:`ABLATIONS`, right after it.
+    """
     outcomes: list[LawOutcome] = []
     notes: list[str] = []
     setup: dict[str, object] = {}
-    for name in laws:
-        exp = build_experiment(config.for_law(name))
+    for name, change in law_runs(laws, ablations=ablations):
+        exp = build_experiment(config_for(config, name, change))
         if not setup:
             setup = {
                 "robot": exp.robot.name,
@@ -195,15 +230,19 @@ def compare_laws(
                 "disturbance": config.disturbance,
             }
             notes.extend(exp.notes[:1])
-        notes.extend(f"{name}: {note}" for note in exp.notes[1:] if "gain" in note)
+        if not change:
+            notes.extend(f"{name}: {note}" for note in exp.notes[1:] if "gain" in note)
         start = time.perf_counter()
         diverged = None
         try:
-            result = run_built(exp, progress=ProgressPrinter(f"{name} ") if progress else None)
+            label = ablation_label(name, change) if change else name
+            result = run_built(exp, progress=ProgressPrinter(f"{label} ") if progress else None)
         except DivergenceError as err:
             result = err.partial if err.partial is not None else ILCResult()
             diverged = str(err)
         outcome = _outcome(name, result, diverged, time.perf_counter() - start, exp)
+        if change:
+            outcome.label = ablation_label(name, change)
         outcomes.append(outcome)
         if on_result is not None:
             on_result(outcome)
@@ -298,7 +337,12 @@ def comparison_section(comparison: Comparison) -> str:
         comparison_table(comparison),
         "",
     ]
-    lines += [f"- `{o.law}`: {LAWS[o.law].summary}" for o in comparison.outcomes if o.law in LAWS]
+    for name in dict.fromkeys(o.law for o in comparison.outcomes if o.law in LAWS):
+        lines.append(f"- `{name}`: {LAWS[name].summary}")
+        shown = {o.label for o in comparison.outcomes if o.law == name}
+        for change, what in ABLATIONS.get(name, ()):
+            if ablation_label(name, change) in shown:
+                lines.append(f"  - `{ablation_label(name, change)}`: {what}")
     lines += [f"- {note}" for note in comparison.notes]
     return "\n".join(lines)
 

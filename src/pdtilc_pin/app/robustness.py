@@ -33,6 +33,7 @@ import numpy as np
 from ..exceptions import DivergenceError
 from ..laws import LAWS
 from ..metrics import rho_against_plant
+from .compare import ablation_label, config_for, law_runs
 from .config import ExperimentConfig
 from .experiment import build_experiment, run_built
 from .report import bandwidth_text, feedback_bandwidth, law_label, model_use_text
@@ -115,24 +116,25 @@ def run_robustness(
     laws: tuple[str, ...] | None = None,
     scenarios: tuple[Scenario, ...] = SCENARIOS,
     progress: Callable[[str], None] | None = None,
+    ablations: bool = True,
 ) -> list[RobustnessRow]:
-    """Run every scenario × law (default: every registered law) and return the cells."""
+    """Run every scenario × law (default: every registered law, each with its ablations) and return the cells."""
     names = tuple(laws) if laws else tuple(LAWS)
     peak, mass = peak_inverse_dynamics(config)
     rows = []
     for scenario in scenarios:
-        for name in names:
-            cfg = config.for_law(name).with_overrides(**scenario.change(peak, mass))
-            rows.append(_cell(scenario.name, name, cfg))
+        for name, change in law_runs(names, ablations=ablations):
+            cfg = config_for(config, name, change).with_overrides(**scenario.change(peak, mass))
+            rows.append(_cell(scenario.name, name, cfg, ablation_label(name, change) if change else None))
             if progress is not None:
                 progress(_line(rows[-1]))
     return rows
 
 
-def _cell(scenario: str, law: str, cfg: ExperimentConfig) -> RobustnessRow:
+def _cell(scenario: str, law: str, cfg: ExperimentConfig, label: str | None = None) -> RobustnessRow:
     exp = build_experiment(cfg)
     described: dict[str, Any] = {
-        "label": law_label(law, exp.law),
+        "label": label or law_label(law, exp.law),
         "model_use": model_use_text(exp.law),
         "feedback_bandwidth": feedback_bandwidth(exp.law),
     }
@@ -230,18 +232,18 @@ def _figure(rows: list[RobustnessRow], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     scenarios = list(dict.fromkeys(r.scenario for r in rows))
-    laws = list(dict.fromkeys(r.law for r in rows))
-    labels = [next(r.label or r.law for r in rows if r.law == law) for law in laws]
+    labels = list(dict.fromkeys(r.label or r.law for r in rows))
+    laws = labels
     grid = np.full((len(scenarios), len(laws)), np.nan)
     for r in rows:
         value = 1.0 if r.diverged_at_trial is not None else min(r.final_error, 1.0)
-        grid[scenarios.index(r.scenario), laws.index(r.law)] = math.log10(max(value, 1e-9))
+        grid[scenarios.index(r.scenario), laws.index(r.label or r.law)] = math.log10(max(value, 1e-9))
     fig, ax = plt.subplots(figsize=(1.6 * len(laws) + 3, 0.5 * len(scenarios) + 1.5))
     im = ax.imshow(grid, cmap="RdYlGn_r", vmin=-6, vmax=0, aspect="auto")
     ax.set_xticks(range(len(laws)), labels, rotation=30, ha="right")
     ax.set_yticks(range(len(scenarios)), scenarios)
     for r in rows:
-        i, j = scenarios.index(r.scenario), laws.index(r.law)
+        i, j = scenarios.index(r.scenario), laws.index(r.label or r.law)
         text = "diverged" if r.diverged_at_trial is not None else f"{r.final_error:.1e}"
         ax.text(j, i, text, ha="center", va="center", fontsize=8)
     fig.colorbar(im, ax=ax, label="log10 final mean |e| after Ts [rad] (diverged = 0)")
