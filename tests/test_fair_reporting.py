@@ -237,3 +237,18 @@ def test_robustness_rows_carry_the_new_columns():
     table = robustness_table(rows)
     assert table.splitlines()[0] == TABLE_HEAD
     assert table.splitlines()[-1].endswith("| 0.0000 | 0.5505 |")
+
+
+def test_theorem_3s_premise_is_measured_both_ways():
+    """Trial 1's x0 repeated: S stays near 0 after 0.1 s from trial 2 on; the paper's random x0: it does not."""
+    from pdtilc_pin.app.paper import evaluate_claims, identical_x0_run, run_paper_case, surface_after
+
+    random_x0 = run_paper_case(1, trials=3, duration=9.0)
+    same = identical_x0_run(random_x0)
+    np.testing.assert_array_equal(same.trials[2].x0, random_x0.trials[0].x0)
+    rnd, rep = surface_after(random_x0)[1:], surface_after(same)[1:]
+    assert rep.max() < rnd.min() / 10
+    claims = evaluate_claims(random_x0, None, case1_identical=same)
+    premise = next(c for c in claims if "premise, the same initial state" in c.claim)
+    assert premise.verdict == "NOT met" and f"{rnd.min():.2g}–{rnd.max():.2g} rad/s" in premise.measured
+    assert not any("premise, the same initial state" in c.claim for c in evaluate_claims(random_x0, None, case1_identical=None))
