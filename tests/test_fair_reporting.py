@@ -251,4 +251,6 @@ def test_theorem_3s_premise_is_measured_both_ways():
     claims = evaluate_claims(random_x0, None, case1_identical=same)
     premise = next(c for c in claims if "premise, the same initial state" in c.claim)
     assert premise.verdict == "NOT met" and f"{rnd.min():.2g}–{rnd.max():.2g} rad/s" in premise.measured
-    assert not any("premise, the same initial state" in c.claim for c in evaluate_claims(random_x0, None, case1_identical=None))
+    assert not any(
+        "premise, the same initial state" in c.claim for c in evaluate_claims(random_x0, None, case1_identical=None)
+    )
