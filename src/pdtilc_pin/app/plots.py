@@ -178,14 +178,14 @@ def plot_control(
 
 
 def plot_settling(result: ILCResult, path: Path, title: str) -> Path:
-    """Measured settling time against the predefined-time bound, per trial and joint."""
+    """Measured settling time against that of the exact surface dynamics S ≡ 0 (same e(0), ė(0)), per trial, joint."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     k = np.arange(1, len(result) + 1)
     measured, bound = result.settling_time, result.settling_bound
     for j in range(measured.shape[1]):
         shown = np.where(np.isfinite(measured[:, j]), measured[:, j], np.nan)
         ax.plot(k, shown, "o-", color=f"C{j}", label=f"measured, {_joint_label(result, j)}")
-        ax.plot(k, bound[:, j], "x:", color=f"C{j}", label=f"bound t_s(e0), {_joint_label(result, j)}")
+        ax.plot(k, bound[:, j], "x:", color=f"C{j}", label=f"on S ≡ 0, {_joint_label(result, j)}")
     ax.axhline(result.surface.Ts, color="r", lw=0.8, label="Ts")
     ax.set_xlabel("trial k")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
