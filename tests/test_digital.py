@@ -246,7 +246,11 @@ def test_readme_robustness_table_is_the_generated_file():
     block = text.split("<!-- robustness:begin -->\n", 1)[1].split("<!-- robustness:end -->", 1)[0]
     generated = (root / "docs" / "robustness" / "robustness.md").read_text(encoding="utf-8")
     assert block.strip() == generated.strip()
-    assert "| digital | paper | diverged" in generated and "| digital + noise | realisable | yes |" in generated
+    rows = {tuple(c.strip() for c in line.split(" | ")[:2]): line for line in generated.splitlines()}
+    assert "| diverged (trial 1) |" in rows[("| digital", "paper (paper's gains)")]
+    assert "| yes |" in rows[("| digital + noise", "realisable")]
+    payload = rows[("| + 20 % payload", "realisable")].rstrip(" |").split(" | ")
+    assert float(payload[-2]) == 0.0 and float(payload[-1]) > 0.5  # ρ with the model's M̂ and with the plant's M
 
 
 def test_readme_controller_loop_runs(two_link):
