@@ -197,7 +197,17 @@ def digital_comparison():
 def test_comparison_reports_model_use_bandwidth_and_plant_rho(digital_comparison):
     from pdtilc_pin.app.compare import COLUMNS, comparison_table
 
-    by = {o.law: o for o in digital_comparison.outcomes}
+    by = {o.label: o for o in digital_comparison.outcomes}
+    assert list(by) == [
+        "realisable",
+        "realisable (gamma = 0)",
+        "realisable (feedforward = 0)",
+        "pd",
+        "paper_consistent",
+    ]
+    assert (
+        by["realisable (gamma = 0)"].rho_plant == [] and by["realisable (feedforward = 0)"].model_use == "in the update"
+    )
     real = by["realisable"]
     assert real.model_use == "feedforward" and real.feedback_bandwidth is not None and real.feedback_bandwidth > 0
     np.testing.assert_allclose(real.rho_model, 0.0)
@@ -230,7 +240,7 @@ def test_robustness_rows_carry_the_new_columns():
 
     config = load_config(shipped_configs()["paper"]).with_overrides(trials=2)
     payload = tuple(s for s in SCENARIOS if s.name == "+ 20 % payload")
-    rows = run_robustness(config, laws=("paper", "realisable"), scenarios=payload)
+    rows = run_robustness(config, laws=("paper", "realisable"), scenarios=payload, ablations=False)
     paper, real = rows
     assert paper.diverged_at_trial == 1 and paper.label == "paper (paper's gains)" and paper.model_use == "none"
     assert real.rho_model == pytest.approx(0.0) and real.rho_plant == pytest.approx(0.5505, abs=5e-4)
