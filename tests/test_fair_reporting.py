@@ -11,8 +11,9 @@ from scipy.integrate import solve_ivp
 
 import pdtilc_pin as p
 from pdtilc_pin.laws import LAWS, PDTypeILC, RealisablePTILC
-from pdtilc_pin.metrics import generalised_eigenvalues, plant_contraction, rho_against_plant
-from pdtilc_pin.sampled import plant_robot
+from pdtilc_pin.laws.base import generalised_eigenvalues
+from pdtilc_pin.metrics import rho_against_plant
+from pdtilc_pin.sim import plant_robot
 
 TOL = 1e-3
 
@@ -111,10 +112,10 @@ def arm() -> p.Robot:
     return p.load_robot("two_link")
 
 
-def _trial_at(q: np.ndarray) -> p.simulate.Trial:
+def _trial_at(q: np.ndarray) -> p.Trial:
     n, m = q.shape[1], len(q)
     z = np.zeros((m, n))
-    return p.simulate.Trial(
+    return p.Trial(
         t=np.linspace(0, 1, m), q=q, v=z, qdd=z, u=z, e=z, edot=z, s=z, sdot=z, rho=np.zeros(m),
         x0=np.zeros(2 * n), s0=np.zeros(n),
     )  # fmt: skip
@@ -146,7 +147,7 @@ def test_plant_rho_is_the_trials_own_without_mismatch(arm):
     law = PDTypeILC.paper()
     np.testing.assert_array_equal(rho_against_plant(law, arm, None, trial), trial.rho)
     np.testing.assert_array_equal(rho_against_plant(law, arm, arm, trial), trial.rho)
-    assert plant_contraction(LAWS["pd"].from_params({}, _ctx(arm)), np.eye(2)[None], np.eye(2)[None]) is None
+    assert LAWS["pd"].from_params({}, _ctx(arm)).plant_contraction(np.eye(2)[None], np.eye(2)[None]) is None
 
 
 def _ctx(arm):

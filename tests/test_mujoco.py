@@ -185,7 +185,7 @@ def test_robustness_runs_the_mujoco_scenarios():
     chosen = tuple(s for s in SCENARIOS if s.name.startswith("MuJoCo"))
     assert [s.name for s in chosen] == ["MuJoCo plant", "MuJoCo + friction 1 N·m + damping 0.5"]
     config = parse_config({k: v for k, v in _doc().items() if k not in ("plant", "controller")})
-    rows = run_robustness(config, laws=("realisable",), scenarios=chosen)
+    rows = run_robustness(config, laws=("realisable",), scenarios=chosen, ablations=False)
     assert [r.scenario for r in rows] == [s.name for s in chosen]
     assert all(r.diverged_at_trial is None and np.isfinite(r.final_error) for r in rows)
 
@@ -196,7 +196,7 @@ def test_compare_runs_on_mujoco():
     from pdtilc_pin.app.compare import compare_laws
 
     config = parse_config(_doc(engine="mujoco")).with_overrides(duration=2.5)  # longer than the 2 s transient
-    comparison = compare_laws(config, ["realisable", "pd"], progress=False)
+    comparison = compare_laws(config, ["realisable", "pd"], progress=False, ablations=False)
     assert [o.law for o in comparison.outcomes] == ["realisable", "pd"]
     assert all(o.diverged is None for o in comparison.outcomes)
 

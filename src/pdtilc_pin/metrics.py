@@ -6,12 +6,12 @@ All are computed from a :class:`~pdtilc_pin.trial.Trial` on its sample grid.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, fields
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from .exceptions import ResultFormatError, ShapeError
-from .laws.base import LearningLaw, eigenvalues_minv_times
+from .laws.base import LearningLaw
 from .surface import PredefinedTimeSurface
 from .trial import Trial
 
@@ -23,7 +23,6 @@ __all__ = [
     "DEFAULT_TRANSIENT_S",
     "PLANT_RHO_STRIDE",
     "TrialMetrics",
-    "plant_contraction",
     "rho_against_plant",
     "torque_steps",
     "trial_metrics",
@@ -168,56 +167,25 @@ PLANT_RHO_STRIDE = 10
 """Every how many samples :func:`rho_against_plant` evaluates M(q) when the plant differs from the model."""
 
 
-def plant_contraction(law: LearningLaw, model_mass: np.ndarray, plant_mass: np.ndarray) -> np.ndarray | None:
-    """The law's contraction factor with the plant's M beside the model's M̂ (stacks N×n×n), per sample.
+class _HasMassMatrix(Protocol):
+    """What :func:`rho_against_plant` reads of a plant: a :class:`~pdtilc_pin.robot.Robot` or a ``sim`` plant."""
 
-    A law may define ``plant_contraction(model_mass, plant_mass)`` itself; else:
+    @property
+    def nv(self) -> int: ...
 
-    - the laws whose update learns through M̂ at rate γ (``realisable``, ``ct_ilc``,
-      ``arimoto_inverse``; their docstrings state the factor): ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) =
-      max |1 − γ·ν|, ν the eigenvalues of (M + Ka)⁻¹·(M̂ + Ka) (real and positive: generalised
-      eigenvalues of two SPD matrices; Ka = 0 but for ``realisable``); for M = s·M̂, Ka = 0 this
-      is |1 − γ/s|;
-    - any other law with a factor (:meth:`LearningLaw.rho_matrix`): its factor is a function of
-      μ = eig(M⁻¹·R) only, so it is :meth:`LearningLaw.contraction` at μ of the plant's M;
-    - None when the law has no pointwise factor.
-    """
-    own = getattr(law, "plant_contraction", None)
-    if callable(own):
-        return np.asarray(own(model_mass, plant_mass), dtype=float)
-    from .laws import ArimotoInverseILC, ComputedTorqueILC, RealisablePTILC
-
-    R = law.rho_matrix()
-    if R is None:
-        return None
-    if isinstance(law, (RealisablePTILC, ComputedTorqueILC, ArimotoInverseILC)):
-        Ka = getattr(law, "Ka", np.zeros((law.n, law.n)))
-        nu = generalised_eigenvalues(model_mass + Ka, plant_mass + Ka)
-        return np.max(np.abs(1.0 - law.gamma * nu), axis=-1)
-    return np.asarray(law.contraction(eigenvalues_minv_times(plant_mass, R)), dtype=float)
-
-
-def generalised_eigenvalues(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """ν with A·x = ν·B·x for SPD A, B (stacks …×n×n): the eigenvalues of B⁻¹·A, real, ascending.
-
-    B = L·Lᵀ (Cholesky); B⁻¹·A is similar to L⁻¹·A·L⁻ᵀ, which is symmetric.
-    """
-    L = np.linalg.cholesky(B)
-    X = np.linalg.solve(L, A)
-    Y = np.linalg.solve(L, np.swapaxes(X, -1, -2))
-    return np.linalg.eigvalsh(0.5 * (Y + np.swapaxes(Y, -1, -2)))
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray: ...
 
 
 def rho_against_plant(
-    law: LearningLaw, model: Robot, plant: Robot | None, trial: Trial, *, stride: int = PLANT_RHO_STRIDE
+    law: LearningLaw, model: Robot, plant: _HasMassMatrix | None, trial: Trial, *, stride: int = PLANT_RHO_STRIDE
 ) -> np.ndarray | None:
     """The law's contraction factor along ``trial`` with the plant's M(q) [per evaluated sample]; None if it has none.
 
-    Computed after the trial from its q samples: M̂ = ``model``'s and M = ``plant``'s CRBA at every
-    ``stride``-th sample (and the last). ``plant`` None or the model itself: the trial's own ρ
-    (which the engines computed with the model's M at every sample).
+    Computed after the trial from its q samples: M̂ = ``model``'s and M = ``plant``'s (CRBA, or
+    MuJoCo's mj_fullM) at every ``stride``-th sample (and the last). ``plant`` None or the model
+    itself: the trial's own ρ (which the engines computed with the model's M at every sample).
     """
-    if plant is None or plant is model:
+    if plant is None or plant is model or getattr(plant, "robot", None) is model:
         rho = np.asarray(trial.rho, dtype=float)
         return rho if np.any(np.isfinite(rho)) else None
     if plant.nv != model.nv or trial.q.shape[1] != model.nv:
@@ -228,4 +196,4 @@ def rho_against_plant(
     q = trial.q[index]
     model_mass = np.array([model.mass_matrix(x) for x in q])
     plant_mass = np.array([plant.mass_matrix(x) for x in q])
-    return plant_contraction(law, model_mass, plant_mass)
+    return law.plant_contraction(model_mass, plant_mass)

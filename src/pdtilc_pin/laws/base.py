@@ -428,6 +428,18 @@ class LearningLaw(ABC):
         """The contraction factor from the eigenvalues μ of M⁻¹·R (last axis: the n eigenvalues)."""
         raise NotImplementedError(f"{type(self).__name__} sets rho_matrix() and must implement contraction()")
 
+    def plant_contraction(self, model_mass: np.ndarray, plant_mass: np.ndarray) -> np.ndarray | None:
+        """The contraction factor per sample with the plant's M beside the model's M̂ (stacks N×n×n).
+
+        By default the factor is a function of μ = eig(M⁻¹·R) of the true M only, so it is
+        :meth:`contraction` at the plant's μ; None when the law has no pointwise factor. A law
+        whose update learns through M̂ overrides it (:func:`model_rate_contraction`).
+        """
+        R = self.rho_matrix()
+        if R is None:
+            return None
+        return np.asarray(self.contraction(eigenvalues_minv_times(plant_mass, R)), dtype=float)
+
     def rho(self, minv: np.ndarray) -> np.ndarray | None:
         """The law's contraction factor for one M⁻¹ or a stack (N×n×n); None when it has none."""
         R = self.rho_matrix()
@@ -543,3 +555,30 @@ class Params:
             return QFilter(cutoff, order)
         except PdtilcError as err:
             raise ConfigError(f"{self.path}.q_filter/q_order: {err}") from err
+
+
+def generalised_eigenvalues(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """ν with A·x = ν·B·x for SPD A, B (stacks …×n×n): the eigenvalues of B⁻¹·A, real, ascending.
+
+    B = L·Lᵀ (Cholesky); B⁻¹·A is similar to L⁻¹·A·L⁻ᵀ, which is symmetric.
+    """
+    L = np.linalg.cholesky(B)
+    X = np.linalg.solve(L, A)
+    Y = np.linalg.solve(L, np.swapaxes(X, -1, -2))
+    return np.linalg.eigvalsh(0.5 * (Y + np.swapaxes(Y, -1, -2)))
+
+
+def model_rate_contraction(
+    gamma: float, model_mass: np.ndarray, plant_mass: np.ndarray, Ka: np.ndarray | None = None
+) -> np.ndarray:
+    """ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) = max |1 − γ·ν| per sample, ν = eig((M + Ka)⁻¹·(M̂ + Ka)).
+
+    The factor of an update that learns the model residual through M̂ at rate γ (``realisable``,
+    ``ct_ilc``, ``arimoto_inverse``); ν are generalised eigenvalues of two SPD matrices (real,
+    positive). For M = s·M̂ and Ka = 0 it is |1 − γ/s|; with M = M̂ it is |1 − γ|.
+    """
+    if Ka is not None:
+        model_mass, plant_mass = model_mass + Ka, plant_mass + Ka
+    nu = generalised_eigenvalues(model_mass, plant_mass)
+    return np.max(np.abs(1.0 - gamma * nu), axis=-1)
+

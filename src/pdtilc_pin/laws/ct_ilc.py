@@ -35,6 +35,7 @@ from .base import (
     ParamSpec,
     QFilter,
     gain_matrix,
+    model_rate_contraction,
 )
 from .pd import pd_gains, velocity_rate
 from .realisable import model_residual
@@ -128,6 +129,12 @@ class ComputedTorqueILC(LearningLaw):
         if self.gamma == 0.0:
             return None  # learning off: no trial-to-trial factor
         return np.eye(self.n)
+
+    def plant_contraction(self, model_mass: np.ndarray, plant_mass: np.ndarray) -> np.ndarray | None:
+        """ρ(I − γ·M̂·M⁻¹) with the plant's M (:func:`~.base.model_rate_contraction`); None when learning is off."""
+        if self.gamma == 0.0:
+            return None
+        return model_rate_contraction(self.gamma, model_mass, plant_mass, None)
 
     def contraction(self, mu: np.ndarray) -> np.ndarray:
         """ρ(I − γ·M̂·M⁻¹) with M̂ = M (the controller's model): |1 − γ| at every sample."""

@@ -45,7 +45,18 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import ParameterError, ShapeError
-from .base import GAIN, Q_FILTER_SPECS, FeedbackForm, LawContext, LearningLaw, Params, ParamSpec, QFilter, gain_matrix
+from .base import (
+    GAIN,
+    Q_FILTER_SPECS,
+    FeedbackForm,
+    LawContext,
+    LearningLaw,
+    Params,
+    ParamSpec,
+    QFilter,
+    gain_matrix,
+    model_rate_contraction,
+)
 from .budget import FeedbackBudget
 from .sampled_loop import DEFAULT_LOOP_GAIN, filter_weight, s_loop_condition
 
@@ -239,6 +250,12 @@ class RealisablePTILC(LearningLaw):
         if self.gamma == 0.0:
             return None  # learning off: no trial-to-trial factor
         return np.eye(self.n)
+
+    def plant_contraction(self, model_mass: np.ndarray, plant_mass: np.ndarray) -> np.ndarray | None:
+        """ρ(I − γ·M̂·M⁻¹) with the plant's M (:func:`~.base.model_rate_contraction`); None when learning is off."""
+        if self.gamma == 0.0:
+            return None
+        return model_rate_contraction(self.gamma, model_mass, plant_mass, self.Ka)
 
     def contraction(self, mu: np.ndarray) -> np.ndarray:
         """ρ(I − γ·(M̂ + Ka)·(M + Ka)⁻¹) with M̂ = M: the operator is (1 − γ)·I, so ρ = |1 − γ| at every sample.

@@ -238,6 +238,10 @@ class MuJoCoPlant:
         mujoco.mj_fullM(self.model, data, full)
         return full[np.ix_(self.dof, self.dof)], np.array(data.qfrc_bias[self.dof])
 
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of the MuJoCo model (``mj_fullM``, armature included) [kg·m²]."""
+        return self.dynamics(q, np.zeros(self.nv))[0]
+
     def start_trial(self, period: float, substeps: int) -> PeriodStep:
         """``substeps`` MuJoCo steps of h = Tc / substeps per period, under τ + Simpson's mean of d."""
         model = self.model

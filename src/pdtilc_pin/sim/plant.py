@@ -70,6 +70,10 @@ class Plant(Protocol):
         """Mass of the moving links [kg]."""
         ...
 
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """The plant's M(q) [kg·m²] in the controller's joint order (for ρ against the plant)."""
+        ...
+
     def start_trial(self, period: float, substeps: int) -> PeriodStep:
         """A fresh integrator for one trial (its own work data, so trials may run in parallel threads)."""
         ...
@@ -96,6 +100,10 @@ class PinocchioPlant:
     def total_mass(self) -> float:
         """Mass of the moving links [kg]."""
         return self.robot.total_mass
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """M(q) of the plant's model (CRBA) [kg·m²]."""
+        return self.robot.mass_matrix(q)
 
     def start_trial(self, period: float, substeps: int) -> PeriodStep:
         """RK4 over the period: a_j = ABA(q, q̇, τ + d(t_j)) at the stages t, t + h/2, t + h/2, t + h."""
