@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -181,11 +182,14 @@ class PredefinedTimeSurface:
         """The time after which |e| ≤ ``tol`` for good on S ≡ 0, from e(0) = e0, ė(0) = ė0 [s], per joint.
 
         S ≡ 0 is the scalar equation ė = −φ(e) + S0·w(t), S0 = ė0 + φ(e0), w = exp(−α·t) (0 after tΔ).
-        It is integrated (LSODA, rtol 1e-10) over [0, t1], t1 the time from which
-        |S0·w(t)| ≤ ``neglect``·φ(tol), and the last exit from |e| ≤ tol found on that span; from t1 on
-        the exponential is negligible and |e| = tol is a barrier (ė points inwards there), so if
-        |e(t1)| > tol the rest is Theorem 2's closed form t_s(e(t1)) − t_s(tol). This is the settling
-        a run on the surface shows; it exceeds Ts when |S0| is large (module docstring).
+        From t_tol, the time from which |S0·w(t)| ≤ φ(tol), |e| ≤ tol is invariant (at |e| = tol,
+        ė·sign(e) = −φ(tol) + |S0·w| ≤ 0). Each joint is integrated (LSODA, rtol 1e-10) over [0, t_tol]:
+        if then |e| ≤ tol, the answer is the last exit from |e| ≤ tol on that span (0 if none);
+        else the integration goes on until |e| comes down to tol (an event: the answer), or up to
+        t1, where |S0·w(t1)| ≤ ``neglect``·φ(tol), after which the rest is Theorem 2's closed form
+        t_s(e(t1)) − t_s(tol). Stopping at t_tol keeps the integration out of |e| < tol, where the
+        quasi-static branch φ(e) = S0·w(t) makes the equation ever stiffer (φ' unbounded at 0). This
+        is the settling a run on the surface shows; it exceeds Ts when |S0| is large (module docstring).
 
         Raises:
             ParameterError: tol not > 0, or e0 and ė0 of different shapes.
@@ -197,44 +201,53 @@ class PredefinedTimeSurface:
         if e0a.shape != ed0a.shape:
             raise ParameterError(f"e0 {e0a.shape} and edot0 {ed0a.shape} must have one shape")
         e_flat, s0 = e0a.ravel(), self.initial_value(e0a, ed0a).ravel()
-        level = float(neglect * self.phi(float(tol)))
-        t1 = np.where(np.abs(s0) > level, np.log(np.maximum(np.abs(s0), level) / level) / self.alpha, 0.0)
-        if self.t_delta is not None:
-            t1 = np.minimum(t1, self.t_delta)
-        e_end, last_exit = e_flat.copy(), np.zeros(e_flat.shape)
-        moving = np.flatnonzero(t1 > 0.0)
-        if moving.size:
-            e_end[moving], last_exit[moving] = self._integrate_on_surface(e_flat[moving], s0[moving], t1[moving], tol)
-        closed = self.settling_time(e_end) - self.settling_time(tol)
-        out = np.where(np.abs(e_end) > tol, t1 + closed, last_exit)
+        phi_tol = float(self.phi(float(tol)))
+        out = np.array([self._settle_on_surface(float(e), float(c), tol, phi_tol, neglect) for e, c in zip(e_flat, s0)])
         return out.reshape(e0a.shape)
 
-    def _integrate_on_surface(
-        self, e0: np.ndarray, s0: np.ndarray, t1: np.ndarray, tol: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """e(t1) of ė = −φ(e) + S0·exp(−α·t) per entry, and the last time in [0, t1] that |e| came down to tol.
+    def _forcing_below(self, s0: float, level: float) -> float:
+        """The time from which |S0·w(t)| ≤ level [s] (0 if already; capped at tΔ, where w drops to 0)."""
+        t = math.log(abs(s0) / level) / self.alpha if abs(s0) > level else 0.0
+        return min(t, self.t_delta) if self.t_delta is not None else t
 
-        The entries are independent; they are integrated as one vector (LSODA) up to max t1.
-        The last time is 0 when |e| never exceeds tol on [0, t1].
-        """
+    def _settle_on_surface(self, e0: float, s0: float, tol: float, phi_tol: float, neglect: float) -> float:
+        """One joint of :meth:`surface_settling_time`: its settling time on S ≡ 0 [s]."""
         from scipy.integrate import solve_ivp
         from scipy.optimize import brentq
 
-        def rhs(t: float, y: np.ndarray) -> np.ndarray:
-            return -self.phi(y) + s0 * math.exp(-self.alpha * t)
+        t_tol = self._forcing_below(s0, phi_tol)
+        if t_tol == 0.0 and abs(e0) <= tol:  # inside, and |e| ≤ tol is invariant from the start
+            return 0.0
 
-        end = float(t1.max())
-        sol = solve_ivp(rhs, (0.0, end), e0, method="LSODA", rtol=1e-10, atol=1e-6 * tol, dense_output=True)
-        if not sol.success:
-            raise ParameterError(f"the surface dynamics could not be integrated from e0 = {e0!r}, S0 = {s0!r}")
-        e_end = np.array([sol.sol(t)[j] for j, t in enumerate(t1)])
-        grid = np.linspace(0.0, end, 4001)
-        excess = np.abs(sol.sol(grid)) - tol
-        last = np.zeros(len(e0))
-        for j, tj in enumerate(t1):
-            above = np.flatnonzero((excess[j] > 0.0) & (grid < tj))
-            if len(above) == 0 or abs(e_end[j]) > tol:  # never above, or still above at t1 (closed form)
-                continue
+        def rhs(t: float, y: np.ndarray) -> np.ndarray:
+            forcing = s0 * math.exp(-self.alpha * t) if self.t_delta is None or t < self.t_delta else 0.0
+            return -self.phi(y) + forcing
+
+        def integrate(t0: float, t_end: float, y0: float, events: Any = None) -> Any:
+            sol = solve_ivp(rhs, (t0, t_end), [y0], method="LSODA", rtol=1e-10, atol=1e-6 * tol, dense_output=True,
+                            events=events)  # fmt: skip
+            if not sol.success:
+                raise ParameterError(f"the surface dynamics could not be integrated from e0 = {e0!r}, S0 = {s0!r}")
+            return sol
+
+        first = integrate(0.0, t_tol, e0) if t_tol > 0.0 else None
+        e_tol = float(first.y[0, -1]) if first is not None else e0
+        if first is not None and abs(e_tol) <= tol:  # settled for good by t_tol: the last time |e| came down to tol
+            grid = np.linspace(0.0, t_tol, 4001)
+            above = np.flatnonzero(np.abs(first.sol(grid)[0]) > tol)
+            if len(above) == 0:
+                return 0.0
             i = int(above[-1])
-            last[j] = brentq(lambda t, j=j: abs(float(sol.sol(t)[j])) - tol, grid[i], min(grid[i + 1], tj), xtol=1e-12)
-        return e_end, last
+            return float(brentq(lambda t: abs(float(first.sol(t)[0])) - tol, grid[i], grid[i + 1], xtol=1e-12))
+        t1 = max(self._forcing_below(s0, neglect * phi_tol), t_tol)
+
+        def inside(t: float, y: np.ndarray) -> float:
+            return abs(float(y[0])) - tol
+
+        inside.terminal = True  # type: ignore[attr-defined]
+        inside.direction = -1  # type: ignore[attr-defined]
+        rest = integrate(t_tol, t1, e_tol, events=inside) if t1 > t_tol else None
+        if rest is not None and len(rest.t_events[0]):
+            return float(rest.t_events[0][0])
+        e_end = float(rest.y[0, -1]) if rest is not None else e_tol
+        return float(t1 + self.settling_time(e_end) - self.settling_time(tol))
