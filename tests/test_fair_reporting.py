@@ -265,3 +265,17 @@ def test_theorem_3s_premise_is_measured_both_ways():
     assert not any(
         "premise, the same initial state" in c.claim for c in evaluate_claims(random_x0, None, case1_identical=None)
     )
+
+
+def test_a_law_that_refuses_a_scenario_is_a_refused_row_not_an_abort():
+    """gradient linearises no delay: its '+ 1 sample delay' cell says so; the table goes on."""
+    from pdtilc_pin.app.config import load_config, shipped_configs
+    from pdtilc_pin.app.robustness import SCENARIOS, robustness_table, run_robustness
+
+    config = load_config(shipped_configs()["paper"]).with_overrides(trials=1, duration=1.0, Ts=0.5)
+    delay = tuple(s for s in SCENARIOS if s.name == "+ 1 sample delay")
+    rows = run_robustness(config, laws=("gradient", "pd"), scenarios=delay, ablations=False)
+    assert [(r.law, r.refused) for r in rows] == [("gradient", True), ("pd", False)]
+    assert "sensor_delay = 1" in rows[0].note and rows[0].diverged_at_trial is None
+    assert "| + 1 sample delay | gradient | in the update |" in robustness_table(rows)
+    assert "refused" in robustness_table(rows).splitlines()[2]

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import DivergenceError
+from ..exceptions import DivergenceError, ParameterError
 from ..laws import LAWS
 from ..metrics import rho_against_plant
 from ..sim import PlantSettings
@@ -90,7 +90,8 @@ class RobustnessRow:
 
     ``label``: the row's law label; ``model_use``: none / in the update / feedforward;
     ``feedback_bandwidth``: [rad/s], None without in-trial feedback; ``rho_model``, ``rho_plant``:
-    max over every trial of the law's contraction factor with M̂ and with the plant's M (NaN: none).
+    max over every trial of the law's contraction factor with M̂ and with the plant's M (NaN: none);
+    ``refused``: the law does not run in this scenario (``note`` says why).
     """
 
     scenario: str
@@ -106,6 +107,7 @@ class RobustnessRow:
     feedback_bandwidth: float | None = None
     rho_model: float = math.nan
     rho_plant: float = math.nan
+    refused: bool = False
 
 
 def peak_inverse_dynamics(config: ExperimentConfig) -> tuple[np.ndarray, float]:
@@ -153,6 +155,8 @@ def _cell(scenario: str, law: str, cfg: ExperimentConfig, label: str | None = No
         return RobustnessRow(
             scenario, law, False, err.trial, math.inf, None, math.nan, str(err).split(":")[0], **described
         )
+    except ParameterError as err:  # the law refuses this scenario before its first update (it says why)
+        return RobustnessRow(scenario, law, False, None, math.nan, None, math.nan, str(err), refused=True, **described)
     rho_model, rho_plant = math.nan, math.nan
     for trial in result.trials:
         against = rho_against_plant(exp.law, exp.robot, exp.plant, trial)
@@ -186,6 +190,8 @@ def _line(row: RobustnessRow) -> str:
     law += f"{bandwidth_text(row.feedback_bandwidth):<6}"
     if row.diverged_at_trial is not None:
         return f"{law} diverged in trial {row.diverged_at_trial}"
+    if row.refused:
+        return f"{law} refused: {row.note}"
     return (
         f"{law} {'converged' if row.converged else 'not converged':<14} "
         f"final {row.final_error:.3g} rad, to 1e-3 rad: {row.trials_to_tol or '—'}, peak {row.peak_torque:.4g} N·m, "
@@ -206,6 +212,9 @@ def robustness_table(rows: list[RobustnessRow]) -> str:
         law = f"| {r.scenario} | {r.label or r.law} | {r.model_use} | {bandwidth_text(r.feedback_bandwidth)} |"
         if r.diverged_at_trial is not None:
             lines.append(f"{law} diverged (trial {r.diverged_at_trial}) | — | — | — | — | — |")
+            continue
+        if r.refused:
+            lines.append(f"{law} refused (see JSON) | — | — | — | — | — |")
             continue
         lines.append(
             f"{law} {'yes' if r.converged else 'no'} | {r.final_error:.2e} | "
@@ -245,6 +254,8 @@ def _figure(rows: list[RobustnessRow], path: Path) -> None:
     laws = labels
     grid = np.full((len(scenarios), len(laws)), np.nan)
     for r in rows:
+        if r.refused:
+            continue
         value = 1.0 if r.diverged_at_trial is not None else min(r.final_error, 1.0)
         grid[scenarios.index(r.scenario), laws.index(r.label or r.law)] = math.log10(max(value, 1e-9))
     fig, ax = plt.subplots(figsize=(1.6 * len(laws) + 3, 0.5 * len(scenarios) + 1.5))
@@ -253,7 +264,7 @@ def _figure(rows: list[RobustnessRow], path: Path) -> None:
     ax.set_yticks(range(len(scenarios)), scenarios)
     for r in rows:
         i, j = scenarios.index(r.scenario), laws.index(r.label or r.law)
-        text = "diverged" if r.diverged_at_trial is not None else f"{r.final_error:.1e}"
+        text = "refused" if r.refused else "diverged" if r.diverged_at_trial is not None else f"{r.final_error:.1e}"
         ax.text(j, i, text, ha="center", va="center", fontsize=8)
     fig.colorbar(im, ax=ax, label="log10 final mean |e| after Ts [rad] (diverged = 0)")
     ax.set_title("Does the law survive a digital implementation?")

@@ -150,7 +150,15 @@ class ModelBasedILC(LearningLaw):
 
     # -- between trials ----------------------------------------------------------------
     def bind(self, model: TrialModel) -> None:
-        """Keep the trial's model, refusing a horizon whose update would not fit in memory (before any trial)."""
+        """Keep the trial's model; refuse, before any trial, a delay or an unaffordable horizon.
+
+        The linearisation models no sensor or actuator delay; the update needs O(N·n²) memory.
+        """
+        if model.sensor_delay or model.actuator_delay:
+            raise ParameterError(
+                f"law {self.name!r} linearises the digital loop without delays; got sensor_delay = "
+                f"{model.sensor_delay}, actuator_delay = {model.actuator_delay} (set both to 0)"
+            )
         need = 8 * UPDATE_FLOATS_PER_SAMPLE_N2 * (model.grid.steps + 1) * self.n**2
         cap = storage.memory_limit()
         if need > cap:
