@@ -29,13 +29,19 @@ A user's loop (``read_state``, ``send_torque`` supplied by the robot's SDK)::
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import io
 import json
 import math
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from . import storage
 from ._validation import as_measured_vector, as_real
 from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
 from .laws import LearningLaw, Signals
@@ -45,30 +51,54 @@ from .robot import Robot
 from .surface import PredefinedTimeSurface
 from .trial import SIGNALS, TimeGrid, Trial
 
-__all__ = ["ACCELERATION_ESTIMATES", "DEFAULT_CUTOFF_HZ", "Controller"]
+__all__ = ["ACCELERATION_ESTIMATES", "DEFAULT_CUTOFF_HZ", "DEFAULT_HOLD_DAMPING", "INTERFACES", "Controller"]
 
 ACCELERATION_ESTIMATES = ("difference", "filtered")
 """How the controller estimates q̈ from measured q̇: backward difference, or its first-order low-pass."""
 DEFAULT_CUTOFF_HZ = 50.0
 """Default cutoff f_c [Hz] of the ``filtered`` acceleration estimate."""
-SAVE_FORMAT = 1
+SAVE_FORMAT = 2
+INTERFACES = ("torque", "position")
+"""What a controller commands: a joint torque [N·m], or a joint position q_cmd [rad] to the robot's own servo."""
+DEFAULT_HOLD_DAMPING = 5.0
+"""Default joint damping D [N·m·s/rad] of the hold torque u = ĝ(q) − D·q̇ after an aborted trial."""
 
 
 class Controller:
     """A learning law run as a sampled-data controller (period Tc, zero-order hold).
 
     Args:
-        robot: the controller's (nominal) model: M̂, ĥ for model-based laws, and ρ.
+        robot: the controller's (nominal) model: M̂, ĥ for model-based laws, ĝ for the hold, and ρ.
         reference: q_d(t) (any reference with ``sample``/``position``...).
         surface: the predefined-time surface.
         law: the learning law.
         period: control period Tc [s]; duration: trial length [s] (a whole number of periods).
         acceleration: ``"difference"`` or ``"filtered"`` (see the module docstring).
         cutoff: f_c [Hz] of the filtered estimate.
+        interface: what :meth:`step` returns, ``"torque"`` [N·m] or ``"position"`` (q_cmd [rad] for the
+            robot's own joint servo); None: the law's (``law.interface``, ``"torque"`` when it has none).
+            A law of one interface on a controller of the other is refused.
         torque_limit: |u| ≤ limit per joint [N·m] (a number or n numbers; None or inf: none).
+        torque_rate_limit: |u_i − u_(i−1)| ≤ limit·Tc per joint [N·m/s] (None or inf: none).
+        deadline: a step whose own computation (entry to return, by ``clock``) takes longer than this
+            [s] is an overrun; None: Tc.
+        max_overruns: past this many overruns in one trial the trial is aborted and the robot held
+            (None: overruns are only counted, in :attr:`overruns` and :attr:`step_times`).
+        hold_damping: D [N·m·s/rad] (a number or n numbers) of the hold torque.
+        clock: the monotonic clock [s] of the watchdog (a test may pass a fake one).
 
     Attributes:
-        memory: m_k on the control grid (samples × n) [N·m]; trials: trials learned so far.
+        memory: m_k on the control grid (samples × n) [N·m, or rad for a position law];
+        trials: trials learned so far; overruns: steps of the current trial past their deadline;
+        step_times: the current trial's step durations [s] (NaN for steps not taken);
+        holding: why the controller is holding (empty while it is not).
+
+    After :meth:`abort_trial` (or the watchdog's abort) :meth:`step` returns the *hold* command
+    until the next :meth:`start_trial`: on the torque interface u = sat(ĝ(q) − D·q̇) — the nominal
+    gravity torque, joint damping, no learned feedforward and no feedback on the reference —
+    through the same torque and rate limits (it ramps from the last torque at the rate limit);
+    on the position interface q_cmd = q measured at the first held step (the servo holds it).
+    The memory and the trial count stay as they were before the trial.
 
     """
 
@@ -83,7 +113,13 @@ class Controller:
         duration: float,
         acceleration: str = "difference",
         cutoff: float = DEFAULT_CUTOFF_HZ,
+        interface: str | None = None,
         torque_limit: object = None,
+        torque_rate_limit: object = None,
+        deadline: float | None = None,
+        max_overruns: int | None = None,
+        hold_damping: object = DEFAULT_HOLD_DAMPING,
+        clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         n = robot.nv
         if law.n != n:
@@ -94,22 +130,47 @@ class Controller:
             raise ParameterError(
                 f"acceleration cutoff must be a number in (0, {0.5 / period:g}) Hz (below Nyquist), got {cutoff!r}"
             )
+        self.interface = _interface(law, interface)
         # ε tied to the control period where the surface leaves it open, as in the simulated digital mode.
         surface = surface.at_step(period)
         self.robot, self.reference, self.surface, self.law = robot, reference, surface, law
         self.grid = TimeGrid(float(duration), float(period))
         self.acceleration, self.cutoff = acceleration, float(cutoff)
-        self.torque_limit = _limit(torque_limit, n)
+        self.torque_limit = _limit(torque_limit, n, "torque_limit", "N·m")
+        self.torque_rate_limit = _limit(torque_rate_limit, n, "torque_rate_limit", "N·m/s")
+        if self.interface == "position" and (
+            np.any(np.isfinite(self.torque_limit)) or np.any(np.isfinite(self.torque_rate_limit))
+        ):
+            raise ParameterError(
+                "torque_limit and torque_rate_limit apply to the torque interface; on the position interface "
+                "the robot's own servo limits its torque (give none here)"
+            )
+        self.hold_damping = _limit(hold_damping, n, "hold_damping", "N·m·s/rad", zero_ok=True)
+        self.deadline = self.period if deadline is None else _positive(deadline, "deadline [s]")
+        if max_overruns is not None and (
+            isinstance(max_overruns, bool) or not isinstance(max_overruns, int) or max_overruns < 0
+        ):
+            raise ParameterError(f"max_overruns must be an integer >= 0 or None (count only), got {max_overruns!r}")
+        self.max_overruns, self.clock = max_overruns, clock
         self._beta = 1.0 - math.exp(-2.0 * math.pi * self.cutoff * self.period)
         t = self.grid.times
         self._qd, self._vd, self._ad = sample_reference(reference, t, n)
         self._decay = surface.decay(t)
         self._data = robot.model.createData()
         self._K = np.asarray(law.acceleration_gain, dtype=float)
+        if self.interface == "position":
+            self._K = np.zeros((n, n))  # q_cmd is a position: no q̈ feedback term added to it
         self.memory = np.zeros((self.samples, n))
         self.trials = 0
         self._log: dict[str, np.ndarray] | None = None
         self._i = 0
+        self.overruns = 0
+        self.step_times = np.full(self.samples, np.nan)
+        self.holding = ""
+        self._u_prev: np.ndarray | None = None
+        self._q_hold: np.ndarray | None = None
+        if getattr(law, "q_filter", None) is not None:
+            import scipy.signal  # noqa: F401  # imported here, not in the first end_trial (0.4 s measured)
 
     @property
     def n(self) -> int:
@@ -127,25 +188,42 @@ class Controller:
         return self.grid.steps + 1
 
     # -- one trial ------------------------------------------------------------------
-    def start_trial(self) -> None:
-        """Begin a trial with the current memory m_k; the next :meth:`step` is at t = 0."""
+    def start_trial(self, previous_command: object = None) -> None:
+        """Begin a trial with the current memory m_k; the next :meth:`step` is at t = 0.
+
+        ``previous_command``: the torque the robot holds now [N·m] (the rate limit applies from it at
+        t = 0); None: the first step is not rate limited.
+        """
         self._log = {name: np.zeros((self.samples, self.n)) for name in SIGNALS}
         self._log["mass"] = np.zeros((self.samples, self.n, self.n))
         self._i = 0
         self._s0 = np.zeros(self.n)
         self._v_prev = np.zeros(self.n)
         self._a = np.zeros(self.n)
+        self.overruns = 0
+        self.step_times = np.full(self.samples, np.nan)
+        self.holding = ""
+        self._q_hold = None
+        self._u_prev = (
+            None if previous_command is None else as_measured_vector(previous_command, self.n, "previous_command")
+        )
 
     def step(self, t: float, q_measured: object, v_measured: object) -> np.ndarray:
-        """The torque [N·m] to hold over [t, t + Tc) from the measured q [rad], q̇ [rad/s] at t = i·Tc.
+        """The command to hold over [t, t + Tc) from the measured q [rad], q̇ [rad/s] at t = i·Tc.
+
+        A torque [N·m] on the torque interface, q_cmd [rad] on the position interface. While the
+        controller is holding (:attr:`holding`), the hold command at any ``t``.
 
         Raises:
             ShapeError: ``q_measured`` or ``v_measured`` is not n real numbers (a string, None, booleans,
                 the wrong count); the message names the argument and the expected shape and dtype.
             ParameterError: no trial started, the trial is over, or ``t`` is not a number equal to i·Tc.
-            DivergenceError: the torque turned non-finite.
+            DivergenceError: the command turned non-finite.
 
         """
+        start = self.clock()
+        if self.holding:
+            return self._hold(q_measured, v_measured)
         if self._log is None:
             raise ParameterError("call start_trial() before step()")
         i = self._i
@@ -174,25 +252,62 @@ class Controller:
         sig = Signals(t, q, v, self._qd[i], self._vd[i], self._ad[i], e, ed, s, r, m, h)
         u = np.asarray(self.law.feedback(self.memory[i], sig), dtype=float) + self._K @ a
         if not np.all(np.isfinite(u)):
+            what = "torque" if self.interface == "torque" else "commanded position"
             raise DivergenceError(
-                f"trial {self.trials + 1}: the controller's torque turned non-finite at t = {t:.6g} s",
+                f"trial {self.trials + 1}: the controller's {what} turned non-finite at t = {t:.6g} s",
                 trial=self.trials + 1,
                 time=float(t),
             )
-        u = np.clip(u, -self.torque_limit, self.torque_limit)
+        u = self._limited(u)
         log = self._log
         for name, value in zip(("q", "v", "qdd", "u", "e", "edot", "s", "sdot"), (q, v, a, u, e, ed, s, r + a)):
             log[name][i] = value
         log["mass"][i] = m
         self._i = i + 1
+        self._u_prev = u
+        elapsed = self.clock() - start
+        self.step_times[i] = elapsed
+        if elapsed > self.deadline:
+            self.overruns += 1
+            if self.max_overruns is not None and self.overruns > self.max_overruns:
+                self.abort_trial(
+                    f"{self.overruns} steps overran the deadline {self.deadline:g} s (max_overruns = "
+                    f"{self.max_overruns}); the last at t = {t:.6g} s took {elapsed:.3g} s"
+                )
+                return self._hold(q, v)
         return u.copy()
 
-    def abort_trial(self) -> None:
-        """Drop the trial in progress (the memory is unchanged)."""
+    def _limited(self, u: np.ndarray) -> np.ndarray:
+        """sat(u) within ±torque_limit and within torque_rate_limit·Tc of the previous command."""
+        if self.interface != "torque":
+            return u
+        if self._u_prev is not None:
+            du = self.torque_rate_limit * self.period
+            u = np.clip(u, self._u_prev - du, self._u_prev + du)
+        return np.clip(u, -self.torque_limit, self.torque_limit)
+
+    def _hold(self, q_measured: object, v_measured: object) -> np.ndarray:
+        """The hold command (see the class docstring)."""
+        q = as_measured_vector(q_measured, self.n, "q_measured [rad]")
+        v = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
+        if self.interface == "position":
+            if self._q_hold is None:
+                self._q_hold = q.copy()
+            return self._q_hold.copy()
+        g = np.array(pin.computeGeneralizedGravity(self.robot.model, self._data, q))
+        u = self._limited(g - self.hold_damping * v)
+        self._u_prev = u
+        return u.copy()
+
+    def abort_trial(self, reason: str = "aborted by the caller") -> None:
+        """Drop the trial in progress and hold the robot (see the class docstring); the memory is unchanged."""
         self._log = None
+        self.holding = reason or "aborted by the caller"
 
     def finish_trial(self) -> Trial:
-        """The trial as the controller saw it (measured signals, applied torque), without learning."""
+        """The trial as the controller saw it (measured signals, applied command), without learning."""
+        if self.holding:
+            raise ParameterError(f"the trial was aborted ({self.holding}); start a new one")
         if self._log is None or self._i != self.samples:
             done = 0 if self._log is None else self._i
             raise ParameterError(f"the trial is not finished: {done} of {self.samples} steps were taken")
@@ -210,53 +325,126 @@ class Controller:
 
     # -- persistence ----------------------------------------------------------------
     def _signature(self) -> dict[str, object]:
+        """What a saved memory belongs to: the arm, the reference, the surface, the law, the grid."""
+        ref = getattr(self.reference, "to_dict", None)
+        model = self.robot.model
+        arm = hashlib.sha256()
+        for j in range(1, model.njoints):
+            inertia = model.inertias[j]
+            arm.update(np.array([inertia.mass, *inertia.lever, *np.ravel(inertia.inertia)], dtype=float).tobytes())
+        trajectory = hashlib.sha256(np.ascontiguousarray(self._qd).tobytes() + np.ascontiguousarray(self._vd).tobytes())
         return {
             "robot": self.robot.name,
             "joints": self.robot.joint_names,
+            "arm": arm.hexdigest()[:16],
+            "interface": self.interface,
             "law": self.law.to_dict(),
             "period": self.period,
             "duration": self.grid.duration,
+            "reference": {"type": type(self.reference).__name__, **(ref() if callable(ref) else {})},
+            "trajectory": trajectory.hexdigest()[:16],
+            "surface": dataclasses.asdict(self.surface),
         }
 
     def save(self, path: str | Path) -> Path:
-        """Write the memory and the trial count to ``path`` (.npz), with what they belong to."""
+        """Write the memory and the trial count to ``path`` (.npz), with what they belong to.
+
+        Atomic (:func:`~pdtilc_pin.storage.atomic_write`: a file beside it, fsync, rename): a crash
+        during the save leaves the previous file whole.
+        """
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = json.dumps({"format": SAVE_FORMAT, "trials": self.trials, **self._signature()})
-        with path.open("wb") as fh:
-            np.savez(fh, memory=self.memory, meta=np.array(meta))
-        return path
+        buffer = io.BytesIO()
+        np.savez(buffer, memory=self.memory, meta=np.array(meta))
+        data = buffer.getvalue()
+
+        def write(fh: io.BufferedWriter) -> None:
+            fh.write(data[: len(data) // 2])
+            storage.fault_point("controller-save")
+            fh.write(data[len(data) // 2 :])
+
+        return storage.atomic_write(path, write)  # type: ignore[arg-type]
 
     def restore(self, path: str | Path) -> None:
-        """Load a memory saved by :meth:`save` by a controller with the same robot, law, Tc and duration."""
+        """Load a memory saved by :meth:`save` by a controller for the same arm, reference, surface, law, grid.
+
+        Raises:
+            ResultFormatError: no file, not a saved controller, another format, or a memory holding NaN/inf.
+            ParameterError: the memory was learned for something else; the message names what differs.
+
+        """
         path = Path(path)
         if not path.is_file():
             raise ResultFormatError(f"no saved controller at {str(path)!r}")
-        with np.load(path) as npz:
-            memory, meta = np.array(npz["memory"]), json.loads(str(npz["meta"]))
+        try:
+            with np.load(path) as npz:
+                memory, meta = np.array(npz["memory"]), json.loads(str(npz["meta"]))
+        except (OSError, ValueError, KeyError, EOFError) as err:
+            raise ResultFormatError(f"{path} is not a saved controller memory: {err}") from err
         if meta.get("format") != SAVE_FORMAT:
             raise ResultFormatError(f"{path} has format {meta.get('format')!r}; this version reads {SAVE_FORMAT}")
         for key, mine in self._signature().items():
-            if json.loads(json.dumps(mine)) != meta.get(key):
+            mine = json.loads(json.dumps(mine))
+            if mine != meta.get(key):
                 raise ParameterError(
-                    f"cannot restore {path}: its {key} ({meta.get(key)!r}) differs from this controller's ({mine!r})"
+                    f"cannot restore {path}: it was learned for another {key} (saved {meta.get(key)!r}, "
+                    f"this controller {mine!r})"
                 )
         if memory.shape != self.memory.shape:
             raise ShapeError(f"{path} holds a memory of shape {memory.shape}; expected {self.memory.shape}")
+        bad = ~np.isfinite(memory)
+        if bad.any():
+            i, j = (int(x) for x in np.argwhere(bad)[0])
+            raise ResultFormatError(
+                f"cannot restore {path}: its memory holds {int(bad.sum())} non-finite values "
+                f"(first at sample {i}, joint {j}: {float(memory[i, j])!r})"
+            )
         self.memory, self.trials = memory, int(meta["trials"])
 
 
-def _limit(value: object, n: int) -> np.ndarray:
-    """Per-joint torque limit [N·m] (inf: none)."""
+def _interface(law: LearningLaw, declared: str | None) -> str:
+    """The controller's interface: the declared one, which must be the law's."""
+    own = getattr(law, "interface", "torque")
+    if declared is None:
+        declared = own
+    if declared not in INTERFACES:
+        raise ParameterError(f"interface must be one of {INTERFACES}, got {declared!r}")
+    if own != declared:
+        raise ParameterError(
+            f"law {law.name or type(law).__name__!r} commands a {own} (interface {own!r}); this controller's "
+            f"interface is {declared!r}: use a {declared}-interface law or declare interface={own!r}"
+        )
+    return declared
+
+
+def _positive(value: object, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise ParameterError(f"{what} must be a number > 0, got {value!r}")
+    return float(value)
+
+
+def _limit(
+    value: object, n: int, what: str = "torque_limit", unit: str = "N·m", *, zero_ok: bool = False
+) -> np.ndarray:
+    """Per-joint bound (inf: none), a number or n numbers."""
     if value is None:
         return np.full(n, np.inf)
-    arr = np.asarray(value, dtype=float)
+    if isinstance(value, (str, bytes, bool)):
+        raise ParameterError(f"{what} must be a number or {n} numbers [{unit}], got {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ParameterError(f"{what} must be a number or {n} numbers [{unit}], got {value!r}") from err
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
     if arr.shape != (n,):
-        raise ShapeError(f"torque_limit must be a number or {n} numbers, got shape {arr.shape}")
-    if np.any(np.isnan(arr)) or np.any(arr <= 0):
-        raise ParameterError(f"torque_limit must be > 0 [N·m] (inf: none), got {arr.tolist()}")
+        raise ShapeError(f"{what} must be a number or {n} numbers, got shape {arr.shape}")
+    if np.any(np.isnan(arr)) or np.any(arr < 0) or (not zero_ok and np.any(arr == 0)):
+        sign = ">= 0" if zero_ok else "> 0"
+        raise ParameterError(f"{what} must be {sign} [{unit}] (inf: none), got {arr.tolist()}")
+    if zero_ok and np.any(np.isinf(arr)):
+        raise ParameterError(f"{what} must be finite [{unit}], got {arr.tolist()}")
     return arr
 
 
