@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 import pdtilc_pin as p
-from pdtilc_pin.laws import LawContext, law_from_params
 from pdtilc_pin.controller import Controller
+from pdtilc_pin.laws import LawContext, law_from_params
 
 OUT = Path(__file__).resolve().parent / "controller.json"
 
@@ -71,9 +71,11 @@ def main() -> None:
             "step_max_s": float(st.max()),
         }
         out["laws"][name] = row  # type: ignore[index]
-        print(f"{name:18s} end_trial {row['end_trial_median_s'] * 1e3:7.1f} ms (first {ends[0] * 1e3:.0f} ms)  "
-              f"step p50 {row['step_p50_s'] * 1e6:.0f} µs p99 {row['step_p99_s'] * 1e6:.0f} µs "
-              f"max {row['step_max_s'] * 1e6:.0f} µs")
+        print(
+            f"{name:18s} end_trial {row['end_trial_median_s'] * 1e3:7.1f} ms (first {ends[0] * 1e3:.0f} ms)  "
+            f"step p50 {row['step_p50_s'] * 1e6:.0f} µs p99 {row['step_p99_s'] * 1e6:.0f} µs "
+            f"max {row['step_max_s'] * 1e6:.0f} µs"
+        )
     OUT.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {OUT}")
 
