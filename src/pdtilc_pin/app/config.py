@@ -32,6 +32,7 @@ from ..laws.base import ParamSpec
 from ..references import reference_class, reference_config_keys, reference_config_types
 from ..sim import ENGINES, MODES, DigitalSettings, PlantSettings, trial_step
 from ..sim.plant import MUJOCO_INTEGRATORS, PLANT_ENGINES
+from ..sim.servo import ServoSettings
 from ..storage import check_run_memory
 from ..surface import PredefinedTimeSurface
 
@@ -276,8 +277,10 @@ SECTIONS: dict[str, tuple[str, ...]] = {
     "simulation": ("substeps",),
     "sensors": ("noise_q", "noise_v", "encoder_counts", "delay", "acceleration", "cutoff"),
     "actuators": ("torque_limit", "delay"),
-    "plant": ("engine", "payload", "mass_scale", "friction", "damping", "armature", "model", "integrator"),
+    "plant": ("engine", "payload", "mass_scale", "friction", "damping", "armature", "model", "integrator", "servo"),
 }
+SERVO_KEYS = ("kp", "kd", "rate", "velocity_feedforward", "gravity", "torque_limit")
+"""The keys of ``[plant.servo]`` (:class:`~pdtilc_pin.sim.servo.ServoSettings`)."""
 
 
 def parse_config(doc: Mapping[str, Any], *, source_file: str | None = None) -> ExperimentConfig:
@@ -413,17 +416,44 @@ def _parse_plant(plant: _Section, source_file: str | None) -> PlantSettings:
     for key, values in per_joint.items():
         if values is not None and min(values) < 0:
             raise ConfigError(f"plant.{key} must be >= 0 (one number, or one per joint), got {plant.table[key]!r}")
+    servo = _parse_servo(plant.table["servo"]) if plant.has("servo") else None
     try:
         return PlantSettings(
+            servo=servo,
             engine=plant.string("engine", _PLANT.engine, choices=PLANT_ENGINES) or _PLANT.engine,
             payload=plant.number("payload", _PLANT.payload, lo=0.0) or 0.0,
             mass_scale=plant.number("mass_scale", _PLANT.mass_scale, lo=0.0, lo_open=True) or _PLANT.mass_scale,
-            **{k: (v[0] if len(v) == 1 else v) for k, v in per_joint.items() if v is not None},
+            **{k: (v[0] if len(v) == 1 else v) for k, v in per_joint.items() if v is not None},  # type: ignore[arg-type]
             model=_relative_to(plant.string("model", None), source_file),
             integrator=plant.string("integrator", _PLANT.integrator, choices=MUJOCO_INTEGRATORS) or _PLANT.integrator,
         )
     except PdtilcError as err:
         raise ConfigError(f"[plant]: {err}") from err
+
+
+def _parse_servo(raw: object) -> ServoSettings:
+    """[plant.servo]: the robot's own joint servo (the position interface's plant)."""
+    if not isinstance(raw, dict):
+        raise ConfigError(f"plant.servo must be a table ([plant.servo] with {', '.join(SERVO_KEYS)}), got {raw!r}")
+    sec = _Section("plant.servo", raw, SERVO_KEYS)
+    for key in ("kp", "kd"):
+        if not sec.has(key):
+            raise ConfigError(f"plant.servo.{key} is required (a number or one per joint)")
+    gains = {k: sec.floats(k) for k in ("kp", "kd", "torque_limit")}
+    flags = {}
+    for key in ("velocity_feedforward", "gravity"):
+        if sec.has(key):
+            if not isinstance(raw[key], bool):
+                raise ConfigError(f"plant.servo.{key} must be true or false, got {raw[key]!r}")
+            flags[key] = raw[key]
+    try:
+        return ServoSettings(
+            **{k: (v[0] if len(v) == 1 else tuple(v)) for k, v in gains.items() if v is not None},  # type: ignore[arg-type]
+            rate=sec.number("rate", 500.0, lo=0.0) or 500.0,
+            **flags,
+        )
+    except PdtilcError as err:
+        raise ConfigError(f"[plant.servo]: {err}") from err
 
 
 def _check_consistency(c: ExperimentConfig) -> None:

@@ -204,6 +204,12 @@ def run_digital_trial(
     ``torque`` τ it received over each period (the last row: zeros), samples × n.
     """
     plant = as_plant(plant)
+    if getattr(plant, "interface", "torque") != controller.interface:
+        raise ParameterError(
+            f"the plant {plant.name!r} takes a {getattr(plant, 'interface', 'torque')} command and the controller "
+            f"commands a {controller.interface}: a position law needs a plant with a servo (sim.ServoPlant), "
+            "a torque law a torque plant"
+        )
     n, steps, tc = plant.nv, controller.grid.steps, controller.period
     sub = settings.substeps
     x0 = np.asarray(x0, dtype=float)

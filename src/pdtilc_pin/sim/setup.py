@@ -21,6 +21,7 @@ from ..surface import PredefinedTimeSurface
 from ..trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid
 from .digital import DigitalSettings
 from .plant import MUJOCO_INTEGRATORS, PLANT_ENGINES, PinocchioPlant, Plant, as_plant, plant_robot
+from .servo import ServoPlant, ServoSettings
 
 __all__ = ["MODES", "PlantSettings", "TrialSetup", "trial_step"]
 
@@ -59,6 +60,8 @@ class PlantSettings:
             damping per joint [N·m·s/rad]; armature: rotor inertia per joint [kg·m²] (MuJoCo only).
         model: a MuJoCo MJCF file to use instead of the URDF (joints matched to the URDF's by name).
         integrator: MuJoCo's integrator (:data:`MUJOCO_INTEGRATORS`); its timestep is Tc / substeps.
+        servo: the robot's own joint servo (``[plant.servo]``, :class:`~pdtilc_pin.sim.servo.ServoSettings`):
+            the plant then takes a commanded position q_cmd (the position interface) instead of a torque.
 
     """
 
@@ -70,6 +73,7 @@ class PlantSettings:
     armature: float | tuple[float, ...] = 0.0
     model: str | None = None
     integrator: str = "RK4"
+    servo: ServoSettings | None = None
 
     def __post_init__(self) -> None:
         if self.engine not in PLANT_ENGINES:
@@ -88,10 +92,21 @@ class PlantSettings:
     @property
     def changes_model(self) -> bool:
         """True when the plant differs from the controller's model (or is another engine)."""
-        return self.engine != "pinocchio" or self.payload != 0.0 or self.mass_scale != 1.0
+        return self.engine != "pinocchio" or self.payload != 0.0 or self.mass_scale != 1.0 or self.servo is not None
 
     def build(self, robot: Robot, *, base_dir: str | Path | None = None) -> Plant:
-        """The plant for ``robot`` (the controller's model), built once per run."""
+        """The plant for ``robot`` (the controller's model), built once per run (with its servo, if any)."""
+        arm = self._build_arm(robot, base_dir=base_dir)
+        if self.servo is None:
+            return arm
+        gravity = (
+            arm.robot
+            if isinstance(arm, PinocchioPlant)
+            else plant_robot(robot, payload=self.payload, mass_scale=self.mass_scale)
+        )
+        return ServoPlant(arm, self.servo, gravity_model=gravity)
+
+    def _build_arm(self, robot: Robot, *, base_dir: str | Path | None = None) -> Plant:
         if self.engine == "pinocchio":
             return PinocchioPlant(plant_robot(robot, payload=self.payload, mass_scale=self.mass_scale))
         try:
@@ -121,7 +136,9 @@ class PlantSettings:
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready, for saved metadata."""
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+        out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(self).items()}
+        out["servo"] = None if self.servo is None else self.servo.to_dict()
+        return out
 
 
 @dataclass(frozen=True)
