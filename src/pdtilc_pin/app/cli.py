@@ -374,6 +374,23 @@ def _compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dryrun(args: argparse.Namespace) -> int:
+    from .dryrun import progress_bar, run_dryrun, summary, write_dryrun
+    from .rundir import RunFolder
+
+    config = _load_run_config(args)
+    if config.trials > 1000 or config.duration * config.trials > 3600:
+        print("note: a long dry run (wall-clock time = trials × duration)", file=sys.stderr)
+    out = Path(args.out) if args.out else config.output_dir() / "dryrun"
+    start = time.perf_counter()
+    with RunFolder(out, "pdtilc dryrun " + " ".join(sys.argv[2:]), kind="dryrun") as folder:
+        run = run_dryrun(config, bar=None if args.no_progress else progress_bar())
+        written = folder.publish(lambda staging: write_dryrun(run, staging), results=[])
+    print(summary(run))
+    print(f"\nwrote {', '.join(p.name for p in written)} into {out} in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
 def _view(args: argparse.Namespace) -> int:
     from .visualize import export_html, load_results, view_live
 
@@ -523,6 +540,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, help="override run.seed")
     b.add_argument("--out", default="results/robustness", help="output folder (default results/robustness)")
     b.set_defaults(func=_robustness)
+
+    d = sub.add_parser(
+        "dryrun", help="the controller at its period in wall-clock time against the simulated robot, before a robot"
+    )
+    d.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
+    d.add_argument("--trials", type=int, help="override run.trials")
+    d.add_argument("--duration", type=float, help="override run.duration [s]")
+    d.add_argument("--seed", type=int, help="override run.seed")
+    d.add_argument("--out", help="output folder (default: <output.dir>/dryrun)")
+    d.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    d.set_defaults(func=_dryrun, engine=None)
 
     r = sub.add_parser("robots", help="list the robots that load, with DOF and mass")
     r.set_defaults(func=_robots)

@@ -64,7 +64,7 @@ __all__ = [
 CHECKPOINT = "checkpoint"
 MANIFEST = ".pdtilc-manifest.json"
 MANIFEST_FORMAT = 2
-KINDS = ("run", "paper", "compare", "robustness", "sweep")
+KINDS = ("run", "paper", "compare", "robustness", "sweep", "dryrun")
 """The commands that own an output folder (the manifest's ``kind``)."""
 SWEEP_MANIFEST = "sweep.json"
 # Entries a command keeps in its folder beside its published outputs (never published, never dropped).
