@@ -6,6 +6,8 @@
 - :mod:`~pdtilc_pin.sim.setup`: :class:`TrialSetup`, what a trial needs (robot, reference, surface,
   grid, disturbance, mode, plant, engine) and :class:`PlantSettings` (which plant);
 - :mod:`~pdtilc_pin.sim.plant`: the :class:`Plant` protocol and the Pinocchio plant;
+- :mod:`~pdtilc_pin.sim.servo`: the position interface's plant, the arm plus its joint servo
+  (:class:`ServoPlant`, :class:`ServoSettings`);
 - :mod:`~pdtilc_pin.sim.mujoco_plant`: the MuJoCo plant (optional extra ``mujoco``; imported on demand);
 - :mod:`~pdtilc_pin.sim.compiled`: the adapters to the compiled kernel;
 - :mod:`~pdtilc_pin.sim.errors`: the errors of a failed trial.
@@ -24,6 +26,7 @@ from .digital import (
 )
 from .engines import ENGINES, run_trial, simulate_trial
 from .plant import PLANT_ENGINES, PinocchioPlant, Plant, as_plant, plant_robot
+from .servo import ServoPlant, ServoSettings
 from .setup import MODES, PlantSettings, TrialSetup, trial_step
 
 __all__ = [
@@ -35,6 +38,8 @@ __all__ = [
     "PinocchioPlant",
     "Plant",
     "PlantSettings",
+    "ServoPlant",
+    "ServoSettings",
     "TrialSetup",
     "as_plant",
     "run_trial",
