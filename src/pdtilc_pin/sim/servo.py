@@ -147,6 +147,10 @@ class ServoPlant:
         """Mass of the moving links [kg]."""
         return self.arm.total_mass
 
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """The arm's M(q) [kg·m²] (the servo adds no inertia)."""
+        return self.arm.mass_matrix(q)
+
     def start_trial(self, period: float, substeps: int) -> PeriodStep:
         """``advance(q, q̇, q_cmd, d)`` over one control period, the servo ticking ``Tc·rate`` times."""
         ticks = self.servo.ticks(period)
