@@ -92,7 +92,7 @@ def test_readme_comparison_table_is_pdtilc_compare_paper(text):
 
 def test_readme_states_the_two_commands(text):
     assert "pip install . && pdtilc paper --out results/" in text
-    assert 'pip install -e ".[test]" && python -m pytest' in text
+    assert 'pip install -e ".[test,mujoco]" && python -m pytest' in text
 
 
 def test_readme_explains_arimotos_former_slowness_with_the_measured_reason(text):
