@@ -279,3 +279,14 @@ def test_a_law_that_refuses_a_scenario_is_a_refused_row_not_an_abort():
     assert "sensor_delay = 1" in rows[0].note and rows[0].diverged_at_trial is None
     assert "| + 1 sample delay | gradient | in the update |" in robustness_table(rows)
     assert "refused" in robustness_table(rows).splitlines()[2]
+
+
+def test_compare_with_trials_shorter_than_the_transient_reports_no_peak_instead_of_crashing():
+    """A 1.5 s trial with the 2 s transient window: nothing after it, NaN (as TrialMetrics does), no ValueError."""
+    from pdtilc_pin.app.compare import compare_laws
+    from pdtilc_pin.app.config import parse_config
+
+    doc = {"robot": {"source": "two_link"}, "run": {"trials": 2, "duration": 1.5}, "surface": {"Ts": 0.8}}
+    (outcome,) = compare_laws(parse_config(doc), ["pd"], progress=False, ablations=False).outcomes
+    assert np.isnan(outcome.peak_torque).all() and np.isnan(outcome.rms_torque).all()
+    assert np.isfinite(outcome.linf_error).all()

@@ -19,6 +19,7 @@ only when the plant does (digital mode with ``[plant]`` payload or mass scale).
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -172,8 +173,12 @@ def _outcome(name: str, result: ILCResult, diverged: str | None, wall: float, ex
         mae.append(list(metrics.mae_after_ts))
         l2.append(np.sqrt(np.sum(trial.e**2, axis=0) * dt).tolist())
         linf.append(np.abs(trial.e).max(axis=0).tolist())
-        peak.append(np.abs(trial.u[late]).max(axis=0).tolist())
-        rms.append(np.sqrt(np.mean(trial.u[late] ** 2, axis=0)).tolist())
+        if late.any():
+            peak.append(np.abs(trial.u[late]).max(axis=0).tolist())
+            rms.append(np.sqrt(np.mean(trial.u[late] ** 2, axis=0)).tolist())
+        else:  # a trial no longer than the transient window: nothing after it (as in TrialMetrics)
+            peak.append([math.nan] * trial.u.shape[1])
+            rms.append([math.nan] * trial.u.shape[1])
     worst = np.array([max(row) for row in mae]) if mae else np.zeros(0)
     trials_to = {f"{thr:g}": (int(np.argmax(worst < thr)) + 1 if np.any(worst < thr) else None) for thr in THRESHOLDS}
     monotone = bool(len(worst) < 3 or np.all(worst[2:] <= worst[1:-1] * (1.0 + MONOTONE_TOLERANCE)))
