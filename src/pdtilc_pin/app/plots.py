@@ -256,7 +256,7 @@ def write_figures(
                 torque_limits_label,
             )
         )
-        paths.append(plot_settling(result, out / f"{slug}_settling.png", f"{label}: settling time vs bound"))
+        paths.append(plot_settling(result, out / f"{slug}_settling.png", f"{label}: settling, measured and on S ≡ 0"))
         paths.append(plot_error_log(result, picks, out / f"{slug}_error_log.png", f"{label}: |e(t)|, log scale"))
     paths.append(plot_mae(results, out / "mae_vs_trial.png", mae_threshold, mae_threshold_label))
     return paths
