@@ -57,6 +57,11 @@ def _keep_partial(folder: Path) -> Iterator[None]:
         raise
 
 
+def _heading(title: str) -> None:
+    """A section heading on stderr, where the section's progress lines go (as the cases' ``== Case 1: …``)."""
+    print(f"\n== {title}", file=sys.stderr)
+
+
 def _lam_label(lam: float) -> str:
     return "1/7" if abs(lam - 1 / 7) < 1e-12 else f"{lam:g}"
 
@@ -83,6 +88,7 @@ def _paper(args: argparse.Namespace) -> int:
     _check_paper_args(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    shown = Path(getattr(args, "published_as", out))  # the folder the outputs are moved into (never the staging one)
     cases = [1, 2] if args.case == "all" else [int(args.case)]
     setup = PaperSetup(lam=args.lam, dt=args.dt)
     start = time.perf_counter()
@@ -110,11 +116,14 @@ def _paper(args: argparse.Namespace) -> int:
 
     sections: list[tuple[str, str]] = []
     if not args.no_compare and 1 in cases:
+        _heading("Against classic ILC and computed torque: Case 1 with every registered law (--no-compare skips)")
         sections.append(("Against classic ILC and computed torque", _paper_comparison(args, out)))
     if not args.no_sensitivity:
+        _heading("Sensitivity: λ ∈ {1/7, 0.5, 0.7} and T = 30 s (--no-sensitivity skips)")
         sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
     sections.append(("Torque against gravity", _gravity_note(setup)))
     if not args.no_sensitivity:
+        _heading("Ideal and digital mode: the paper's law and realisable (--no-sensitivity skips)")
         sections.append(_digital_section(args))
     sections.append(("Choices made where the paper is ambiguous", _ambiguities(args)))
     figures = write_figures(
@@ -129,7 +138,7 @@ def _paper(args: argparse.Namespace) -> int:
         from .visualize import export_html
 
         figures_html = export_html(runs, out / "trials.html", robot=setup.robot)
-        print(f"wrote {figures_html}", file=sys.stderr)
+        print(f"wrote {shown / figures_html.name}", file=sys.stderr)
     claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"))
     report = write_report(
         out / "REPORT.md",
@@ -141,7 +150,6 @@ def _paper(args: argparse.Namespace) -> int:
     )
     for c in claims:
         print(f"[{c.verdict:>11}] {c.claim}: {c.measured}")
-    shown = Path(getattr(args, "published_as", out))  # the folder the outputs are moved into
     print(
         f"\nwrote {shown / report.name} and {len(figures)} figures into {shown} in {time.perf_counter() - start:.1f} s"
     )
@@ -260,6 +268,17 @@ def _digital_section(args: argparse.Namespace) -> tuple[str, str]:
     return report_section(rows)
 
 
+LAWS_HELP = "registered laws, comma- or space-separated: --laws paper,pd or --laws paper pd"
+"""Every list option takes both spellings (docs/conventions.md)."""
+
+
+def _laws(values: list[str] | None) -> list[str]:
+    """``--laws a,b`` and ``--laws a b`` (and a mix): the names, checked against the registry; [] when not given."""
+    from .compare import parse_laws
+
+    return parse_laws(",".join(values)) if values else []
+
+
 def _config_source(name: str) -> Path:
     """A config file path, or the path of a shipped config called ``name``."""
     from .config import shipped_configs
@@ -281,10 +300,10 @@ def _robustness(args: argparse.Namespace) -> int:
     source = _config_source(args.config)
     config = load_config(source).with_overrides(trials=args.trials, duration=args.duration, seed=args.seed)
     start = time.perf_counter()
-    out = Path(args.out)
+    out = Path(args.out) if args.out else config.output_dir("robustness")
     with RunFolder(out, "pdtilc robustness " + " ".join(sys.argv[2:]), kind="robustness") as folder:
         rows = run_robustness(
-            config, laws=tuple(args.laws) if args.laws else None, progress=lambda line: print(line, file=sys.stderr)
+            config, laws=tuple(_laws(args.laws)) or None, progress=lambda line: print(line, file=sys.stderr)
         )
         meta = {"config": str(source), "trials": config.trials, "duration": config.duration, "seed": config.seed}
         paths = folder.publish(lambda staging: write_robustness(rows, staging, meta=meta), results=[])
@@ -295,17 +314,13 @@ def _robustness(args: argparse.Namespace) -> int:
 
 def _load_run_config(args: argparse.Namespace) -> ExperimentConfig:
     """The config file (or shipped config) named on the command line, with its overrides."""
-    from .config import load_config, shipped_configs
+    from .config import load_config
 
     source = _config_source(args.config)
-    shipped = shipped_configs()
-    loaded = load_config(source)
-    # A shipped config lives inside the package: its results go to results/<name> here, not beside it.
-    default_out = f"results/{args.config}" if source == shipped.get(args.config) and loaded.out is None else None
-    config = loaded.with_overrides(
+    config = load_config(source).with_overrides(
         trials=args.trials,
         duration=args.duration,
-        out=getattr(args, "out", None) or default_out,
+        out=getattr(args, "out", None),
         seed=args.seed,
         engine=args.engine,
         html=True if getattr(args, "html", False) else None,
@@ -356,13 +371,13 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from .compare import compare_laws, comparison_table, parse_laws, write_comparison
+    from .compare import compare_laws, comparison_table, write_comparison
     from .rundir import RunFolder
 
-    laws = parse_laws(args.laws)
+    laws = _laws(args.laws) or list(LAWS)
     config = _load_run_config(args)
     start = time.perf_counter()
-    out = Path(args.out) if args.out else config.output_dir() / "compare"
+    out = Path(args.out) if args.out else config.output_dir("compare")
     with RunFolder(out, "pdtilc compare " + " ".join(sys.argv[2:]), kind="compare") as folder:
         comparison = compare_laws(config, laws)
         written = folder.publish(lambda staging: write_comparison(comparison, staging), results=[])
@@ -381,7 +396,7 @@ def _dryrun(args: argparse.Namespace) -> int:
     config = _load_run_config(args)
     if config.trials > 1000 or config.duration * config.trials > 3600:
         print("note: a long dry run (wall-clock time = trials × duration)", file=sys.stderr)
-    out = Path(args.out) if args.out else config.output_dir() / "dryrun"
+    out = Path(args.out) if args.out else config.output_dir("dryrun")
     start = time.perf_counter()
     with RunFolder(out, "pdtilc dryrun " + " ".join(sys.argv[2:]), kind="dryrun") as folder:
         run = run_dryrun(config, bar=None if args.no_progress else progress_bar())
@@ -391,14 +406,24 @@ def _dryrun(args: argparse.Namespace) -> int:
     return 0
 
 
+LIVE_SPEED, LIVE_FPS = 1.0, 30.0
+"""``pdtilc view``'s live playback: simulated seconds per second, frames per second sent to the viewer."""
+
+
 def _view(args: argparse.Namespace) -> int:
-    from .visualize import export_html, load_results, view_live
+    from .visualize import HTML_FPS, HTML_SPEED, export_html, load_results, view_live
 
     if args.html:
         from .rundir import write_file_into
 
         def render(tmp: Path) -> None:  # called once the folder is checked and locked
-            export_html(load_results(args.results), tmp, trials=args.trial, speed=args.speed)
+            export_html(
+                load_results(args.results),
+                tmp,
+                trials=args.trial,
+                speed=HTML_SPEED if args.speed is None else args.speed,
+                fps=HTML_FPS if args.fps is None else args.fps,
+            )
 
         path = write_file_into(args.html, render, "pdtilc view " + " ".join(sys.argv[2:]))
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): open it in a browser, use Animations → play/time")
@@ -407,8 +432,8 @@ def _view(args: argparse.Namespace) -> int:
     frames = view_live(
         results,
         trials=args.trial,
-        speed=args.speed,
-        fps=args.fps,
+        speed=LIVE_SPEED if args.speed is None else args.speed,
+        fps=LIVE_FPS if args.fps is None else args.fps,
         print_fn=lambda line: print(line, end="" if line.startswith("\r") else "\n", flush=True),
     )
     print(f"\nplayed {frames} frames.")
@@ -435,7 +460,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
         scheduler_address(args.scheduler)
         spec = load_sweep(target)
-        out = Path(args.out or spec.out or Path("results") / "sweeps" / target.stem)
+        out = Path(args.out or spec.out or Path("results") / "sweep" / target.stem)
         print(f"sweep {target}: {spec.points} points × {spec.seeds} seeds = {len(spec.runs)} runs → {out}")
         outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers)
         print(describe(outcome, out))
@@ -483,7 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lam", type=float, default=0.5, help="surface exponent λ in (0, 1) (default 0.5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initial states (default 0)")
     p.add_argument("--dt", type=float, default=1e-3, help="RK4 step [s] (default 0.001)")
-    p.add_argument("--out", default="results", help="output folder (default results/)")
+    p.add_argument("--out", default="results/paper", help="output folder (default results/paper)")
     p.add_argument("--no-sensitivity", action="store_true", help="skip the λ and T = 30 s sensitivity runs")
     p.add_argument("--no-compare", action="store_true", help="skip the comparison with the other registered laws")
     p.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
@@ -496,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, help="override run.seed")
     c.add_argument("--engine", choices=list(ENGINES), help="override run.engine")
     c.add_argument("--law", choices=list(LAWS), help="override law.type (its parameters from [law.<name>])")
-    c.add_argument("--out", help="override output.dir")
+    c.add_argument("--out", help="override output.dir (default: results/run/<config>)")
     c.add_argument("--html", action="store_true", help="also write trials.html (Meshcat animation)")
     c.add_argument("--resume", action="store_true", help="continue the interrupted run saved in OUT/checkpoint")
     c.set_defaults(func=_run)
@@ -505,28 +530,28 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="run several laws on one experiment (same robot, reference, initial states) side by side"
     )
     m.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
-    m.add_argument(
-        "--laws", default=",".join(LAWS), help=f"comma-separated registered laws (default: {','.join(LAWS)})"
-    )
+    m.add_argument("--laws", nargs="+", help=f"{LAWS_HELP} (default: every registered law)")
     m.add_argument("--trials", type=int, help="override run.trials")
     m.add_argument("--duration", type=float, help="override run.duration [s]")
     m.add_argument("--seed", type=int, help="override run.seed")
     m.add_argument("--engine", choices=list(ENGINES), help="override run.engine")
-    m.add_argument("--out", help="output folder (default: <output.dir>/compare)")
+    m.add_argument("--out", help="output folder (default: <output.dir>/compare, else results/compare/<config>)")
     m.set_defaults(func=_compare)
 
     v = sub.add_parser("view", help="play saved trials in Meshcat (browser), or write them as one HTML page")
     v.add_argument("results", help="a folder written by `pdtilc paper` or `pdtilc run` (or one saved run)")
     v.add_argument("--trial", type=int, action="append", help="play only this trial (repeatable)")
-    v.add_argument("--speed", type=float, default=1.0, help="simulated seconds per second (default 1)")
-    v.add_argument("--fps", type=float, default=30.0, help="frames per second sent to the viewer")
+    v.add_argument(
+        "--speed", type=float, help="simulated seconds per second (default: 1 live, 2 with --html, as paper/run --html)"
+    )
+    v.add_argument("--fps", type=float, help="frames per second (default: 30 live, 20 with --html, as paper/run --html)")
     v.add_argument("--html", help="write a standalone HTML page to this file instead of serving")
     v.add_argument("--hold", type=float, help="seconds to keep serving after playing (default: until Ctrl-C)")
     v.set_defaults(func=_view)
 
     w = sub.add_parser("sweep", help="run a sweep of configs on Dask (resumable), or summarise a sweep folder")
     w.add_argument("target", help="a sweep .toml to run, or a sweep folder (with --summary)")
-    w.add_argument("--out", help="sweep folder (default: [output] dir, else results/sweeps/<name>)")
+    w.add_argument("--out", help="sweep folder (default: [output] dir, else results/sweep/<file name>)")
     w.add_argument("--scheduler", help="tcp://HOST:PORT of a running Dask scheduler (default: a local cluster)")
     w.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per core)")
     w.add_argument("--summary", action="store_true", help="write SUMMARY.md, summary.json and figures into the folder")
@@ -534,11 +559,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("robustness", help="scenario table: ideal, digital, noise, delay, saturation, payload, d_nr")
     b.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
-    b.add_argument("--laws", nargs="+", help="laws of the registry to compare (default: all)")
+    b.add_argument("--laws", nargs="+", help=f"{LAWS_HELP} (default: every registered law)")
     b.add_argument("--trials", type=int, help="override run.trials")
     b.add_argument("--duration", type=float, help="override run.duration [s]")
     b.add_argument("--seed", type=int, help="override run.seed")
-    b.add_argument("--out", default="results/robustness", help="output folder (default results/robustness)")
+    b.add_argument("--out", help="output folder (default: <output.dir>/robustness, else results/robustness/<config>)")
     b.set_defaults(func=_robustness)
 
     d = sub.add_parser(
@@ -548,7 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--trials", type=int, help="override run.trials")
     d.add_argument("--duration", type=float, help="override run.duration [s]")
     d.add_argument("--seed", type=int, help="override run.seed")
-    d.add_argument("--out", help="output folder (default: <output.dir>/dryrun)")
+    d.add_argument("--out", help="output folder (default: <output.dir>/dryrun, else results/dryrun/<config>)")
     d.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     d.set_defaults(func=_dryrun, engine=None)
 

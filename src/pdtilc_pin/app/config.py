@@ -233,9 +233,18 @@ class ExperimentConfig:
         """The config file's folder (relative file paths, e.g. ``reference.file``, start there)."""
         return Path(self.source_file).parent if self.source_file else None
 
-    def output_dir(self) -> Path:
-        """Where results go: ``[output] dir`` (relative to the config file) or ``results/<robot name>``."""
-        return Path(self.out) if self.out else Path("results") / Path(self.robot).stem
+    def output_dir(self, command: str = "run") -> Path:
+        """Where ``pdtilc COMMAND`` writes by default (docs/conventions.md, one rule for every command).
+
+        With ``[output] dir`` (relative to the config file's folder): that folder for ``run``, its
+        sub-folder ``<dir>/<command>`` for the others (compare, dryrun, robustness). Without it:
+        ``results/<command>/<config name>`` under the current directory, the name being the config
+        file's stem (``paper`` for the shipped paper config).
+        """
+        if self.out:
+            return Path(self.out) if command == "run" else Path(self.out) / command
+        name = Path(self.source_file).stem if self.source_file else Path(self.robot).stem
+        return Path("results") / command / name
 
     def for_law(self, name: str) -> ExperimentConfig:
         """The same experiment with law ``name``: its parameters from [law] or [law.<name>], else defaults."""
@@ -259,7 +268,10 @@ class ExperimentConfig:
                 except PdtilcError as err:
                     raise ConfigError(f"{section}: {err}") from err
         updated = replace(self, **given)
-        _check_consistency(updated)
+        try:
+            _check_consistency(updated)
+        except ConfigError as err:
+            raise ConfigError(_name_overrides(str(err), given)) from err
         return updated
 
 
@@ -494,6 +506,20 @@ def _check_memory(c: ExperimentConfig, steps: int) -> None:
 
 # Command-line overrides and the config keys whose rules they follow.
 _OVERRIDE_KEYS = {"trials": "run.trials", "duration": "run.duration", "dt": "run.dt", "seed": "run.seed"}
+
+
+def _name_overrides(message: str, given: Mapping[str, Any]) -> str:
+    """A rule broken by a command-line value names the option, not the file's key (docs/conventions.md).
+
+    ``surface.Ts = 8.0 s must be shorter than run.duration = 5.0 s`` from ``--duration 5`` reads
+    ``… shorter than --duration 5.0 s (the command line's value for run.duration)``.
+    """
+    named = []
+    for key, path in _OVERRIDE_KEYS.items():
+        if key in given and f"{path} = " in message:
+            message = message.replace(f"{path} = ", f"--{key} ")
+            named.append(f"--{key} is the command line's value for {path}")
+    return f"{message} ({'; '.join(named)})" if named else message
 
 
 def _check_overrides(given: Mapping[str, Any]) -> None:

@@ -15,7 +15,7 @@ A sweep is a set of learning runs. Each run is a resolved config document (what 
     [axes]                                # each value: a list, or a table
     "surface.lam" = [0.3, 0.5, 0.7]
     "gains.margin" = { uniform = [10.0, 40.0], samples = 8 }       # seeded (sample_seed, key)
-    "surface.Ts" = { linspace = [2.0, 6.0], num = 5 }
+    "surface.Ts" = { linspace = [2.0, 6.0], samples = 5 }
     "run.dt" = { log_uniform = [1e-4, 1e-2], samples = 4, seed = 3 }
 
     [success]                             # what the summary calls a successful run
@@ -24,7 +24,7 @@ A sweep is a set of learning runs. Each run is a resolved config document (what 
     tolerance = 1e-3                      # "trials to tolerance" [rad]
 
     [output]
-    dir = "results/sweeps/mine"           # default for --out
+    dir = "mine"                          # default for --out, relative to this file's folder
     traces = false                        # true: keep decimated t, q, e, u of every trial
     decimate = 10                         # keep every 10th sample
 
@@ -54,6 +54,7 @@ import math
 import os
 import re
 import sys
+import warnings
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -62,8 +63,8 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import ConfigError, SweepError
-from .config import SECTIONS, parse_config, shipped_configs
+from ..exceptions import ConfigError, PdtilcWarning, SweepError
+from .config import SECTIONS, _relative_to, parse_config, shipped_configs
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -235,6 +236,20 @@ def _count(table: Mapping[str, Any], key: str, where: str) -> int:
     return n
 
 
+def _samples_key(spec: Mapping[str, Any], where: str) -> Mapping[str, Any]:
+    """``linspace``'s count under the one name every axis form uses, ``samples`` (``num``: deprecated alias)."""
+    if "num" not in spec:
+        return spec
+    if "samples" in spec:
+        raise ConfigError(f"{where}: give the count once, as samples (num is its deprecated alias); got both")
+    warnings.warn(
+        f"{where}: 'num' is deprecated, write samples = {spec['num']!r} (every axis form counts with 'samples')",
+        PdtilcWarning,
+        stacklevel=4,
+    )
+    return {**spec, "samples": spec["num"]}
+
+
 def _run_count(axes: Mapping[str, list[Any]], combine: str, seeds: int) -> int:
     """Points × seeds, computed from the axis lengths without expanding the product."""
     lengths = [len(v) for v in axes.values()]
@@ -257,11 +272,11 @@ def _interval(value: object, where: str) -> tuple[float, float]:
 def expand_axis(key: str, spec: object, *, sample_seed: int = 0) -> list[Any]:
     """The values of one axis.
 
-    Forms: a list; ``{values = [...]}``; ``{linspace = [lo, hi], num = n}`` (n evenly spaced,
-    ends included); ``{uniform = [lo, hi], samples = n}``; ``{log_uniform = [lo, hi], samples = n}``
+    Forms: a list; ``{values = [...]}``; ``{linspace = [lo, hi], samples = n}`` (n evenly spaced,
+    ends included; ``num`` is a deprecated alias of ``samples``, with a :class:`PdtilcWarning`); ``{uniform = [lo, hi], samples = n}``; ``{log_uniform = [lo, hi], samples = n}``
     (lo > 0; log10 uniform). Random forms draw from ``numpy.random.default_rng([seed, crc32(key)])``
     with ``seed`` from the table, else ``sample_seed``: the same file gives the same values, and
-    two axes never share their draws. ``num`` and ``samples`` are at most :data:`MAX_RUNS`, checked
+    two axes never share their draws. ``samples`` is at most :data:`MAX_RUNS`, checked
     before any value is drawn.
     """
     where = f"axes.{key!r}"
@@ -269,7 +284,7 @@ def expand_axis(key: str, spec: object, *, sample_seed: int = 0) -> list[Any]:
         values = spec
     elif isinstance(spec, Mapping):
         forms = [f for f in AXIS_FORMS if f in spec]
-        allowed = {"values": {"values"}, "linspace": {"linspace", "num"}}
+        allowed = {"values": {"values"}, "linspace": {"linspace", "samples", "num"}}
         if len(forms) != 1:
             raise ConfigError(f"{where} must have exactly one of {', '.join(AXIS_FORMS)}; got keys {sorted(spec)}")
         form = forms[0]
@@ -281,7 +296,7 @@ def expand_axis(key: str, spec: object, *, sample_seed: int = 0) -> list[Any]:
             values = spec["values"]
         elif form == "linspace":
             lo, hi = _interval(spec["linspace"], f"{where}.linspace")
-            values = [float(x) for x in np.linspace(lo, hi, _count(spec, "num", where))]
+            values = [float(x) for x in np.linspace(lo, hi, _count(_samples_key(spec, where), "samples", where))]
         else:
             lo, hi = _interval(spec[form], f"{where}.{form}")
             n = _count(spec, "samples", where)
@@ -479,7 +494,7 @@ def parse_sweep(doc: Mapping[str, Any], *, source_file: str | None = None) -> Sw
         combine=combine,
         base=base,
         success=success_rule(succ),
-        out=_string(out, "dir", "output"),
+        out=_relative_to(_string(out, "dir", "output"), source_file),
         traces=_boolean(out, "traces", "output"),
         decimate=_integer(out, "decimate", 10, "output", lo=1),
         scheduler=scheduler_address(_string(dask, "scheduler", "dask"), "dask.scheduler"),

@@ -756,16 +756,24 @@ def _pretty(name: str) -> str:
     return f"Case {name[4:]}" if name.startswith("case") and name[4:].isdigit() else name
 
 
+HTML_FPS = 20.0
+"""Frames per second of playback of every HTML page (``pdtilc paper/run --html`` and ``pdtilc view --html``)."""
+HTML_SPEED = 2.0
+"""Simulated seconds per second of playback of every HTML page."""
+
+
 def export_html(
     results: Mapping[str, ILCResult] | ILCResult,
     path: str | Path,
     *,
     robot: Robot | None = None,
     trials: Sequence[int] | None = None,
-    fps: float = 20.0,
-    speed: float = 2.0,
+    fps: float = HTML_FPS,
+    speed: float = HTML_SPEED,
 ) -> Path:
     """Write one standalone HTML page that plays the trials (play, pause and time slider).
+
+    The page opens paused on the first frame: *Open Controls → Animations → play* starts it.
 
     Args:
         trials: 1-based trials to include (default: all).
@@ -787,7 +795,7 @@ def export_html(
     _draw_static(scene, segments, paths, view, animated=True)
     first_trial = segments[0].result.trials[segments[0].trial - 1]
     scene.show(first_trial.q[0], first_trial.q[0] - first_trial.e[0])
-    viewer.set_animation(build_animation(scene, segments, fps), play=True, repetitions=1)
+    viewer.set_animation(build_animation(scene, segments, fps), play=False, repetitions=1)
     return storage.atomic_write(path, recorder.static_html(f"pdtilc: {robot.name}"))
 
 
