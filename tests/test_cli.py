@@ -6,9 +6,11 @@ import argparse
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
+import pdtilc_pin as p
 from pdtilc_pin.app.cli import main
 
 
@@ -64,12 +66,21 @@ def test_report_sets_claims_beside_measurements(paper_out):
 
 def test_paper_prints_the_table(capsys, tmp_path):
     assert (
-        main(["paper", "--case", "1", "--trials", "2", "--duration", "9", "--out", str(tmp_path), "--no-sensitivity"])
+        main(
+            ["paper", "--case", "1", "--trials", "2", "--duration", "9", "--out", str(tmp_path), "--no-sensitivity"]
+            + ["--html"]
+        )
         == 0
     )
-    out = capsys.readouterr().out
+    printed = capsys.readouterr()
+    out = printed.out
     assert "Case 1 (λ = 0.5, T = 9 s)" in out and "mean|e| after Ts j1 [rad]" in out
     assert not (tmp_path / "case2").exists()
+    # The paths printed are the final ones, never the hidden staging folder the outputs are written in first.
+    assert f"wrote {tmp_path / 'trials.html'}\n" in printed.err and "staging" not in printed.err + out
+    # Each section's progress lines come under a heading.
+    assert "\n== Against classic ILC and computed torque" in printed.err
+    assert "\n== The paper's claims, measured\n" in out
 
 
 def test_bad_lambda_is_a_clean_error(capsys, tmp_path):
@@ -118,7 +129,7 @@ def test_help_is_plain_text_and_every_option_explains_itself():
 def test_shipped_config_writes_into_results_of_the_working_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["run", "paper_case2", "--trials", "1", "--duration", "9"]) == 0
-    assert (tmp_path / "results" / "paper_case2" / "run" / "metrics.json").is_file()
+    assert (tmp_path / "results" / "run" / "paper_case2" / "run" / "metrics.json").is_file()
 
 
 def test_duration_not_longer_than_ts(capsys, tmp_path):
@@ -172,3 +183,33 @@ def test_divergence_keeps_finished_trials(tmp_path, capsys):
 
     partial = ILCResult.load(tmp_path / "out" / "run_partial")
     assert len(partial) == 1
+
+
+def test_list_options_take_commas_or_spaces():
+    """`--laws a,b` and `--laws a b` (and a mix) mean the same to every command (docs/conventions.md)."""
+    from pdtilc_pin.app.cli import _laws, build_parser
+
+    for command in ("compare", "robustness"):
+        for given in (["pd,paper"], ["pd", "paper"], ["pd,", "paper"]):
+            args = build_parser().parse_args([command, "paper", "--laws", *given])
+            assert _laws(args.laws) == ["pd", "paper"], (command, given)
+        assert _laws(build_parser().parse_args([command, "paper"]).laws) == []  # not given: every law
+    with pytest.raises(p.ConfigError, match="'nope' is not a registered law"):
+        _laws(["pd", "nope"])
+
+
+def test_default_output_folders_follow_one_pattern(tmp_path, monkeypatch):
+    """results/<command>/<config> under the working folder, for every command (docs/conventions.md)."""
+    from pdtilc_pin.app.cli import _load_run_config, build_parser
+
+    monkeypatch.chdir(tmp_path)
+    for command in ("run", "compare", "dryrun"):
+        config = _load_run_config(build_parser().parse_args([command, "paper"]))
+        assert config.output_dir(command) == Path("results") / command / "paper"
+    assert build_parser().parse_args(["paper"]).out == "results/paper"
+    # The examples write under the working folder, never into the repository they were read from.
+    examples = Path(__file__).resolve().parents[1] / "examples"
+    for toml in sorted(examples.glob("*.toml")):
+        assert _load_run_config(build_parser().parse_args(["run", str(toml)])).output_dir() == Path(
+            "results", "run", toml.stem
+        ), toml.name

@@ -121,8 +121,12 @@ def test_relative_urdf_path_resolves_against_the_config(tmp_path):
 
 def test_overrides_are_revalidated():
     config = parse_config(_cfg(surface={"Ts": 8.0}, run={"duration": 20.0}))
-    with pytest.raises(p.ConfigError, match="surface.Ts = 8.0 s must be shorter than run.duration = 5.0 s"):
+    # The message names the command-line option, not the file's key (docs/conventions.md).
+    with pytest.raises(p.ConfigError, match="surface.Ts = 8.0 s must be shorter than --duration 5.0 s") as err:
         config.with_overrides(duration=5.0)
+    assert "run.duration = " not in str(err.value) and "value for run.duration" in str(err.value)
+    with pytest.raises(p.ConfigError, match=r"run.duration = 20.0 s must be a whole number of --dt 0.003 s"):
+        config.with_overrides(dt=0.003)
 
 
 def test_output_dir_resolves_against_the_config_like_the_robot(tmp_path):
@@ -134,6 +138,9 @@ def test_output_dir_resolves_against_the_config_like_the_robot(tmp_path):
     assert load_config(folder / "abs.toml").output_dir() == tmp_path / "abs"
     # A command-line override is a path of the caller's working folder, not of the config.
     assert load_config(folder / "exp.toml").with_overrides(out="cli").output_dir() == Path("cli")
-    # Without [output] dir: results/<robot> under the working folder.
+    # Without [output] dir: results/run/<config name> under the working folder.
     (folder / "none.toml").write_text('[robot]\nsource = "two_link"\n')
-    assert load_config(folder / "none.toml").output_dir() == Path("results") / "two_link"
+    assert load_config(folder / "none.toml").output_dir() == Path("results") / "run" / "none"
+    # One rule for every command (docs/conventions.md): results/<command>/<config>, or <dir>/<command>.
+    assert load_config(folder / "none.toml").output_dir("compare") == Path("results") / "compare" / "none"
+    assert load_config(folder / "exp.toml").output_dir("dryrun") == folder / "out" / "here" / "dryrun"

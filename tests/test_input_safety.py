@@ -234,10 +234,9 @@ def test_a_sweep_with_more_seeds_than_the_limit_is_refused_before_expansion():
 
 
 def test_a_linspace_or_sample_count_above_the_limit_is_refused_before_drawing():
-    for form in ({"linspace": [0.1, 0.9], "num": 10**9}, {"uniform": [0.1, 0.9], "samples": 10**9}):
-        key = "num" if "num" in form else "samples"
+    for form in ({"linspace": [0.1, 0.9], "samples": 10**9}, {"uniform": [0.1, 0.9], "samples": 10**9}):
         doc = {"base": TINY_BASE, "combine": "zip", "axes": {"surface.lam": form, "surface.a": [1.4]}}
-        with pytest.raises(ConfigError, match=rf"{key} = 1000000000 is above the {MAX_RUNS} runs"):
+        with pytest.raises(ConfigError, match=rf"samples = 1000000000 is above the {MAX_RUNS} runs"):
             parse_sweep(doc)
 
 

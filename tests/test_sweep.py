@@ -19,7 +19,7 @@ from pdtilc_pin.app.sweep import expand_axis, load_sweep, parse_sweep, run_hash
 from pdtilc_pin.app.sweep_run import _task, execute_run
 from pdtilc_pin.app.sweep_store import SweepStore, read_table
 from pdtilc_pin.app.sweep_summary import aggregate_points, run_outcomes, summary_markdown, write_summary
-from pdtilc_pin.exceptions import ConfigError, SweepError
+from pdtilc_pin.exceptions import ConfigError, PdtilcWarning, SweepError
 
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
@@ -144,11 +144,31 @@ def test_random_axes_are_seeded_bounded_and_independent():
     logs = expand_axis("run.dt", {"log_uniform": [1e-4, 1e-2], "samples": 200})
     assert all(1e-4 <= x < 1e-2 for x in logs)
     assert 0.3 < np.mean(np.log10(logs) < -3.0) < 0.7  # uniform in log10: half below the middle decade
-    assert expand_axis("surface.Ts", {"linspace": [0.2, 0.4], "num": 3}) == pytest.approx([0.2, 0.3, 0.4])
+    assert expand_axis("surface.Ts", {"linspace": [0.2, 0.4], "samples": 3}) == pytest.approx([0.2, 0.3, 0.4])
     # in a grid, a random axis gives its samples: 4 samples × 2 values
     spec = parse_sweep({"base": base_doc(), "axes": {"surface.lam": {"uniform": [0.2, 0.8], "samples": 4},
                                                       "surface.a": [1.0, 2.0]}})  # fmt: skip
     assert spec.points == 8
+
+
+def test_every_axis_form_counts_with_samples_and_num_is_a_deprecated_alias():
+    """One name for the count (docs/conventions.md): linspace's former ``num`` still works, with a warning."""
+    with pytest.warns(PdtilcWarning, match=r"'num' is deprecated, write samples = 3"):
+        values = expand_axis("surface.Ts", {"linspace": [0.2, 0.4], "num": 3})
+    assert values == pytest.approx([0.2, 0.3, 0.4])
+    with pytest.raises(ConfigError, match="give the count once, as samples"):
+        expand_axis("surface.Ts", {"linspace": [0.2, 0.4], "num": 3, "samples": 3})
+    with pytest.raises(ConfigError, match=r"valid keys are \['samples', 'seed', 'uniform'\]"):
+        expand_axis("surface.Ts", {"uniform": [0.2, 0.4], "num": 3})
+
+
+def test_a_sweep_files_output_dir_is_relative_to_the_file(tmp_path, monkeypatch):
+    """Relative paths in a file are relative to its folder (docs/conventions.md), as a run config's are."""
+    folder = tmp_path / "studies"
+    folder.mkdir()
+    (folder / "s.toml").write_text('base = "paper"\n[axes]\n"surface.lam" = [0.5]\n[output]\ndir = "out"\n')
+    monkeypatch.chdir(tmp_path)
+    assert Path(load_sweep(folder / "s.toml").out) == folder / "out"
 
 
 def test_run_hash_is_stable_and_order_free():

@@ -189,7 +189,22 @@ def test_export_html_is_standalone_with_animation(short_run, tmp_path):
     paths = {a["path"] for a in anim["animations"]}
     assert "/meshcat/pdtilc/robot/j1" in paths and "/meshcat/pdtilc/ghost/j2" in paths
     assert sum(1 for p_ in paths if p_.startswith("/meshcat/pdtilc/labels/")) == 3  # one label per trial
-    assert anim["options"]["play"] is True
+    assert anim["options"]["play"] is False  # opens paused: the README says Animations → play
+
+
+def test_view_html_and_paper_html_play_at_the_same_rate(short_run, tmp_path):
+    """`pdtilc view --html` and `paper/run --html` (export_html's defaults) use one frame rate and speed."""
+    from pdtilc_pin.app.cli import main
+
+    short_run.save(tmp_path / "saved")
+    assert main(["view", str(tmp_path / "saved"), "--html", str(tmp_path / "view.html")]) == 0
+    export_html({"saved": short_run}, tmp_path / "paper.html")
+
+    def frames(path):
+        (anim,) = [c for c in _decoded_commands(path.read_text()) if c["type"] == "set_animation"]
+        return [len(a["clip"]["tracks"][0]["times"].data) for a in anim["animations"]], anim["options"]  # float32 bytes
+
+    assert frames(tmp_path / "view.html") == frames(tmp_path / "paper.html")
 
 
 def test_saved_results_reload_with_their_robot(tmp_path, short_run):
@@ -230,12 +245,12 @@ def test_live_server_smoke(short_run):
 
 
 def test_view_finds_the_runs_that_pdtilc_run_writes(tmp_path, short_run):
-    """`pdtilc run` saves into results/<robot>/run/: `pdtilc view results/` must find it."""
-    short_run.save(tmp_path / "results" / "two_link" / "run")
-    short_run.save(tmp_path / "results" / "two_link" / "run_partial")  # a divergence's leftovers: not shown
+    """`pdtilc run` saves into results/run/<config>/run/: `pdtilc view results/` must find it."""
+    short_run.save(tmp_path / "results" / "run" / "two_link" / "run")
+    short_run.save(tmp_path / "results" / "run" / "two_link" / "run_partial")  # a divergence's leftovers: not shown
     runs = load_results(tmp_path / "results")
-    assert list(runs) == ["two_link/run"]
-    assert len(runs["two_link/run"]) == 3
+    assert list(runs) == ["run/two_link/run"]
+    assert len(runs["run/two_link/run"]) == 3
 
 
 def test_view_refuses_runs_of_several_robots(tmp_path, short_run):

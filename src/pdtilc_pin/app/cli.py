@@ -148,6 +148,7 @@ def _paper(args: argparse.Namespace) -> int:
         sections=sections,
         figures=figures,
     )
+    print("\n== The paper's claims, measured")
     for c in claims:
         print(f"[{c.verdict:>11}] {c.claim}: {c.measured}")
     print(

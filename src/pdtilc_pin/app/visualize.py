@@ -716,7 +716,7 @@ def load_results(folder: str | Path) -> dict[str, ILCResult]:
     """Saved results in a folder: the folder itself, or any folder below it.
 
     ``pdtilc paper`` writes ``case1/``, ``case2/``; ``pdtilc run`` writes ``<dir>/run/``, so
-    ``results/`` holds ``results/<robot>/run/``: every folder with a ``metrics.json`` below
+    ``results/`` holds ``results/run/<config>/run/``: every folder with a ``metrics.json`` below
     ``folder`` is found. Runs saved after a divergence (``*_partial``) are shown only when
     nothing else is there. All runs must be of one robot (one scene shows one arm).
     """
