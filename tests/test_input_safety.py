@@ -353,8 +353,7 @@ def test_a_non_utf8_sweep_file_exits_2(tmp_path, capsys):
 def _sweep_file(tmp_path: Path) -> Path:
     path = tmp_path / "sweep.toml"
     path.write_text(
-        '[base.robot]\nsource = "two_link"\n[base.run]\ntrials = 1\nduration = 0.1\n'
-        '[axes]\n"surface.lam" = [0.5]\n',
+        '[base.robot]\nsource = "two_link"\n[base.run]\ntrials = 1\nduration = 0.1\n[axes]\n"surface.lam" = [0.5]\n',
         encoding="utf-8",
     )
     return path

@@ -8,28 +8,15 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .. import __version__
 from ..exceptions import DisturbanceError, DivergenceError, ParameterError, PdtilcError
-from ..laws import LAWS
-from ..learning import ProgressPrinter
-from ..results import ILCResult
-from ..sim import ENGINES
-from .config import ExperimentConfig
-from .paper import (
-    LAMBDA_READINGS,
-    PAPER_DURATION,
-    PAPER_MAE_CLAIM,
-    PAPER_TORQUE_CLAIM,
-    PAPER_TRIALS,
-    PaperSetup,
-    evaluate_claims,
-    run_paper_case,
-)
-from .plots import write_figures
-from .report import console_table, write_report
+
+if TYPE_CHECKING:  # the commands import what they use when they run: `pdtilc --version` loads none of it
+    from ..results import ILCResult
+    from .config import ExperimentConfig
+    from .paper import PaperSetup
 
 __all__ = ["main"]
 
@@ -85,6 +72,11 @@ def _check_paper_args(args: argparse.Namespace) -> None:
 
 
 def _paper(args: argparse.Namespace) -> int:
+    from ..learning import ProgressPrinter
+    from .paper import PAPER_MAE_CLAIM, PAPER_TORQUE_CLAIM, PaperSetup, evaluate_claims, run_paper_case
+    from .plots import write_figures
+    from .report import console_table, write_report
+
     _check_paper_args(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -180,6 +172,9 @@ def _paper_in_folder(args: argparse.Namespace) -> int:
 
 
 def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup) -> str:
+    from ..learning import ProgressPrinter
+    from .paper import LAMBDA_READINGS, run_paper_case
+
     lines = [
         "Same seed and initial states as the main run; mean |e| over [Ts, T] at the last trial [rad].",
         "",
@@ -210,6 +205,7 @@ def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILC
 
 def _paper_comparison(args: argparse.Namespace, out: Path) -> str:
     """Case 1 with every registered law (the paper's gains for its own; defaults for the others)."""
+    from ..laws import LAWS
     from .compare import compare_laws, comparison_section, write_comparison
     from .config import load_config, shipped_configs
 
@@ -222,6 +218,10 @@ def _paper_comparison(args: argparse.Namespace, out: Path) -> str:
 
 
 def _gravity_note(setup: PaperSetup) -> str:
+    import numpy as np
+
+    from .paper import PAPER_TORQUE_CLAIM
+
     t = np.linspace(0.0, 2 * np.pi / 3, 2001)
     qd, vd, ad = setup.reference.sample(t)
     g1 = np.array([setup.robot.gravity_torque(q)[0] for q in qd])
@@ -331,6 +331,7 @@ def _load_run_config(args: argparse.Namespace) -> ExperimentConfig:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from ..learning import ProgressPrinter
     from .experiment import run_experiment, summary, write_outputs
     from .rundir import RunFolder, config_fingerprint
 
@@ -372,6 +373,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
+    from ..laws import LAWS
     from .compare import compare_laws, comparison_table, write_comparison
     from .rundir import RunFolder
 
@@ -491,6 +493,10 @@ def _robots(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``pdtilc``."""
+    from ..laws import LAWS
+    from ..sim import ENGINES
+    from .paper import PAPER_DURATION, PAPER_TRIALS
+
     parser = argparse.ArgumentParser(prog="pdtilc", description=DESCRIPTION)
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -545,7 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument(
         "--speed", type=float, help="simulated seconds per second (default: 1 live, 2 with --html, as paper/run --html)"
     )
-    v.add_argument("--fps", type=float, help="frames per second (default: 30 live, 20 with --html, as paper/run --html)")
+    v.add_argument("--fps", type=float, help="frames per second (default: 30 live, 20 with --html, as paper --html)")
     v.add_argument("--html", help="write a standalone HTML page to this file instead of serving")
     v.add_argument("--hold", type=float, help="seconds to keep serving after playing (default: until Ctrl-C)")
     v.set_defaults(func=_view)
@@ -585,6 +591,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``pdtilc`` console script."""
+    if (sys.argv[1:] if argv is None else argv) == ["--version"]:  # without building the parser (the registries)
+        print(f"pdtilc {__version__}")
+        return 0
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))

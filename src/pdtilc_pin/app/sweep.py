@@ -273,8 +273,10 @@ def expand_axis(key: str, spec: object, *, sample_seed: int = 0) -> list[Any]:
     """The values of one axis.
 
     Forms: a list; ``{values = [...]}``; ``{linspace = [lo, hi], samples = n}`` (n evenly spaced,
-    ends included; ``num`` is a deprecated alias of ``samples``, with a :class:`PdtilcWarning`); ``{uniform = [lo, hi], samples = n}``; ``{log_uniform = [lo, hi], samples = n}``
-    (lo > 0; log10 uniform). Random forms draw from ``numpy.random.default_rng([seed, crc32(key)])``
+    ends included; ``num`` is a deprecated alias of ``samples``, with a :class:`PdtilcWarning`);
+    ``{uniform = [lo, hi], samples = n}``; ``{log_uniform = [lo, hi], samples = n}`` (lo > 0; log10
+    uniform): every form counts with ``samples``.
+    Random forms draw from ``numpy.random.default_rng([seed, crc32(key)])``
     with ``seed`` from the table, else ``sample_seed``: the same file gives the same values, and
     two axes never share their draws. ``samples`` is at most :data:`MAX_RUNS`, checked
     before any value is drawn.
