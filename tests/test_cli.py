@@ -187,7 +187,7 @@ def test_divergence_keeps_finished_trials(tmp_path, capsys):
 
 def test_list_options_take_commas_or_spaces():
     """`--laws a,b` and `--laws a b` (and a mix) mean the same to every command (docs/conventions.md)."""
-    from pdtilc_pin.app.cli import _laws, build_parser
+    from pdtilc_pin.app.cli import _laws, _trials, build_parser
 
     for command in ("compare", "robustness"):
         for given in (["pd,paper"], ["pd", "paper"], ["pd,", "paper"]):
@@ -196,6 +196,13 @@ def test_list_options_take_commas_or_spaces():
         assert _laws(build_parser().parse_args([command, "paper"]).laws) == []  # not given: every law
     with pytest.raises(p.ConfigError, match="'nope' is not a registered law"):
         _laws(["pd", "nope"])
+    args = build_parser().parse_args(["compare", "paper", "--laws", "pd", "--laws", "paper,arimoto"])  # repeated
+    assert _laws(args.laws) == ["pd", "paper", "arimoto"]
+    for given in (["1,10"], ["1", "10"], ["1", "--trial", "10"]):
+        assert _trials(build_parser().parse_args(["view", "results", "--trial", *given]).trial) == [1, 10], given
+    assert _trials(build_parser().parse_args(["view", "results"]).trial) is None
+    with pytest.raises(p.ParameterError, match="--trial takes trial numbers"):
+        _trials(["1,x"])
 
 
 def test_default_output_folders_follow_one_pattern(tmp_path, monkeypatch):

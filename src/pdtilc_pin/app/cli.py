@@ -270,14 +270,29 @@ def _digital_section(args: argparse.Namespace) -> tuple[str, str]:
 
 
 LAWS_HELP = "registered laws, comma- or space-separated: --laws paper,pd or --laws paper pd"
-"""Every list option takes both spellings (docs/conventions.md)."""
+"""Every list option (``--laws``, ``view --trial``) takes both spellings, and may be repeated (docs/conventions.md)."""
+
+
+def _items(values: list[str] | None) -> list[str]:
+    """``["a,b", "c"]`` → ``["a", "b", "c"]``: a list option's values, comma- or space-separated."""
+    return [x.strip() for v in values or [] for x in v.split(",") if x.strip()]
+
+
+def _trials(values: list[str] | None) -> list[int] | None:
+    """``view --trial 1,10`` / ``--trial 1 10`` → ``[1, 10]`` (None: every trial)."""
+    items = _items(values)
+    if not items:
+        return None
+    if not all(x.isdigit() for x in items):
+        raise ParameterError(f"--trial takes trial numbers (1-based), comma- or space-separated; got {values!r}")
+    return [int(x) for x in items]
 
 
 def _laws(values: list[str] | None) -> list[str]:
     """``--laws a,b`` and ``--laws a b`` (and a mix): the names, checked against the registry; [] when not given."""
     from .compare import parse_laws
 
-    return parse_laws(",".join(values)) if values else []
+    return parse_laws(",".join(_items(values))) if _items(values) else []
 
 
 def _config_source(name: str) -> Path:
@@ -423,7 +438,7 @@ def _view(args: argparse.Namespace) -> int:
             export_html(
                 load_results(args.results),
                 tmp,
-                trials=args.trial,
+                trials=_trials(args.trial),
                 speed=HTML_SPEED if args.speed is None else args.speed,
                 fps=HTML_FPS if args.fps is None else args.fps,
             )
@@ -434,7 +449,7 @@ def _view(args: argparse.Namespace) -> int:
     results = load_results(args.results)
     frames = view_live(
         results,
-        trials=args.trial,
+        trials=_trials(args.trial),
         speed=LIVE_SPEED if args.speed is None else args.speed,
         fps=LIVE_FPS if args.fps is None else args.fps,
         print_fn=lambda line: print(line, end="" if line.startswith("\r") else "\n", flush=True),
@@ -537,7 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="run several laws on one experiment (same robot, reference, initial states) side by side"
     )
     m.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
-    m.add_argument("--laws", nargs="+", help=f"{LAWS_HELP} (default: every registered law)")
+    m.add_argument("--laws", nargs="+", action="extend", help=f"{LAWS_HELP} (default: every registered law)")
     m.add_argument("--trials", type=int, help="override run.trials")
     m.add_argument("--duration", type=float, help="override run.duration [s]")
     m.add_argument("--seed", type=int, help="override run.seed")
@@ -547,7 +562,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("view", help="play saved trials in Meshcat (browser), or write them as one HTML page")
     v.add_argument("results", help="a folder written by `pdtilc paper` or `pdtilc run` (or one saved run)")
-    v.add_argument("--trial", type=int, action="append", help="play only this trial (repeatable)")
+    v.add_argument(
+        "--trial", nargs="+", action="extend", help="play only these trials: --trial 1,10 or --trial 1 10 (default: all)"
+    )
     v.add_argument(
         "--speed", type=float, help="simulated seconds per second (default: 1 live, 2 with --html, as paper/run --html)"
     )
@@ -566,7 +583,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("robustness", help="scenario table: ideal, digital, noise, delay, saturation, payload, d_nr")
     b.add_argument("config", help="path to a .toml config, or a shipped one: paper, paper_case2")
-    b.add_argument("--laws", nargs="+", help=f"{LAWS_HELP} (default: every registered law)")
+    b.add_argument("--laws", nargs="+", action="extend", help=f"{LAWS_HELP} (default: every registered law)")
     b.add_argument("--trials", type=int, help="override run.trials")
     b.add_argument("--duration", type=float, help="override run.duration [s]")
     b.add_argument("--seed", type=int, help="override run.seed")
