@@ -74,7 +74,7 @@ def test_paper_prints_the_table(capsys, tmp_path):
     )
     printed = capsys.readouterr()
     out = printed.out
-    assert "Case 1 (λ = 0.5, T = 9 s)" in out and "mean|e| after Ts j1 [rad]" in out
+    assert "Case 1 (λ = 0.5, T = 9 s)" in out and "mean|e| ≥ Ts" in out and "worst / mean over the 2 joints" in out
     assert not (tmp_path / "case2").exists()
     # The paths printed are the final ones, never the hidden staging folder the outputs are written in first.
     assert f"wrote {tmp_path / 'trials.html'}\n" in printed.err and "staging" not in printed.err + out
@@ -109,9 +109,21 @@ def test_paper_arguments_are_checked_first(capsys, tmp_path, args, message):
 def test_version_is_the_package_version(capsys):
     from pdtilc_pin import __version__
 
-    with pytest.raises(SystemExit) as exit_:
-        main(["--version"])
+    assert main(["--version"]) == 0 and capsys.readouterr().out.strip() == f"pdtilc {__version__}"
+    with pytest.raises(SystemExit) as exit_:  # the parser's own --version (after other options) says the same
+        main(["--version", "paper"])
     assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"pdtilc {__version__}"
+
+
+def test_version_loads_neither_numpy_nor_pinocchio():
+    """`pdtilc --version` is quick because it imports no numerical library (pdtilc_pin imports lazily)."""
+    code = (
+        "import sys; from pdtilc_pin.app.cli import main; assert main(['--version']) == 0; "
+        "heavy = sorted({'numpy', 'pinocchio', 'matplotlib', 'yourdfpy'} & set(sys.modules)); "
+        "assert not heavy, heavy"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
 
 
 def test_help_is_plain_text_and_every_option_explains_itself():
@@ -220,3 +232,33 @@ def test_default_output_folders_follow_one_pattern(tmp_path, monkeypatch):
         assert _load_run_config(build_parser().parse_args(["run", str(toml)])).output_dir() == Path(
             "results", "run", toml.stem
         ), toml.name
+
+
+def test_terminal_output_fits_100_columns(tmp_path, capsys):
+    """A 7-joint arm's run, a comparison and a robustness table print at most 100 characters a line."""
+    from pdtilc_pin.app.robustness import RobustnessRow, robustness_console
+
+    panda = Path(__file__).resolve().parents[1] / "examples" / "panda.toml"
+    assert main(["run", str(panda), "--trials", "1", "--duration", "5", "--out", str(tmp_path / "panda")]) == 0
+    out = capsys.readouterr().out
+    assert "worst / mean over the 7 joints" in out
+    assert (
+        main(
+            ["compare", "paper", "--laws", "pd,paper", "--trials", "1", "--duration", "9"]
+            + ["--out", str(tmp_path / "c")]
+        )
+        == 0
+    )
+    out += capsys.readouterr().out
+    rows = [
+        RobustnessRow("MuJoCo + friction 1 N·m + damping 0.5", "realisable", True, None, 1.66e-5, 2, 164.3,
+                      label="realisable (feedforward = 0)", rho_plant=0.5505),
+        RobustnessRow("MuJoCo + friction 1 N·m + damping 0.5", "paper", False, 1, float("nan"), None, float("nan"),
+                      label="paper (paper's gains)"),
+    ]  # fmt: skip
+    table = robustness_console(rows)
+    assert "diverged (trial 1)" in table and "1.66e-05" in table and "0.5505" in table
+    wide = [
+        line for line in (out + table).splitlines() if len(line) > 100 and not line.startswith("wrote ")
+    ]  # paths: as long as they are
+    assert not wide, wide

@@ -310,7 +310,7 @@ def _config_source(name: str) -> Path:
 
 def _robustness(args: argparse.Namespace) -> int:
     from .config import load_config
-    from .robustness import robustness_table, run_robustness, write_robustness
+    from .robustness import robustness_console, run_robustness, write_robustness
     from .rundir import RunFolder
 
     source = _config_source(args.config)
@@ -323,7 +323,7 @@ def _robustness(args: argparse.Namespace) -> int:
         )
         meta = {"config": str(source), "trials": config.trials, "duration": config.duration, "seed": config.seed}
         paths = folder.publish(lambda staging: write_robustness(rows, staging, meta=meta), results=[])
-    print(robustness_table(rows))
+    print(robustness_console(rows))
     print(f"\nwrote {', '.join(str(p) for p in paths)} in {time.perf_counter() - start:.1f} s")
     return 0
 
@@ -389,7 +389,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace) -> int:
     from ..laws import LAWS
-    from .compare import compare_laws, comparison_table, write_comparison
+    from .compare import compare_laws, comparison_console, write_comparison
     from .rundir import RunFolder
 
     laws = _laws(args.laws) or list(LAWS)
@@ -399,7 +399,7 @@ def _compare(args: argparse.Namespace) -> int:
     with RunFolder(out, "pdtilc compare " + " ".join(sys.argv[2:]), kind="compare") as folder:
         comparison = compare_laws(config, laws)
         written = folder.publish(lambda staging: write_comparison(comparison, staging), results=[])
-    print(comparison_table(comparison))
+    print(comparison_console(comparison))
     for o in comparison.outcomes:
         if o.diverged:
             print(f"{o.law}: {o.diverged}")
@@ -563,7 +563,10 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("view", help="play saved trials in Meshcat (browser), or write them as one HTML page")
     v.add_argument("results", help="a folder written by `pdtilc paper` or `pdtilc run` (or one saved run)")
     v.add_argument(
-        "--trial", nargs="+", action="extend", help="play only these trials: --trial 1,10 or --trial 1 10 (default: all)"
+        "--trial",
+        nargs="+",
+        action="extend",
+        help="play only these trials: --trial 1,10 or --trial 1 10 (default: all)",
     )
     v.add_argument(
         "--speed", type=float, help="simulated seconds per second (default: 1 live, 2 with --html, as paper/run --html)"

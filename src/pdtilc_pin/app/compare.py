@@ -45,6 +45,7 @@ __all__ = [
     "LawOutcome",
     "compare_laws",
     "comparison_rows",
+    "comparison_console",
     "comparison_table",
     "write_comparison",
 ]
@@ -304,6 +305,25 @@ def comparison_table(comparison: Comparison) -> str:
     lines = ["| " + " | ".join(_cell(h) for h in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in comparison_rows(comparison)]
     return "\n".join(lines)
+
+
+CONSOLE_COLUMNS = {
+    "law": "law",
+    "mean|e| after Ts, last trial [rad]": "final mean|e| [rad]",
+    **{f"trials to {thr:g} rad": f"to {thr:g}" for thr in THRESHOLDS},
+    "peak |u| after transient [N·m]": "peak|u| late [N·m]",
+    "max ρ (plant)": "max ρ plant",
+}
+"""The terminal's columns (≤ 100 characters wide) and their short headings; compare.md has every column."""
+
+
+def comparison_console(comparison: Comparison) -> str:
+    """The comparison in the terminal: a few columns of the Markdown table, so it fits 100 columns."""
+    from .report import plain_table
+
+    picks = [COLUMNS.index(c) for c in CONSOLE_COLUMNS]
+    rows = [[row[i] for i in picks] for row in comparison_rows(comparison)]
+    return plain_table(list(CONSOLE_COLUMNS.values()), rows) + "\n(worst joint; every column in compare.md)"
 
 
 def plot_comparison(comparison: Comparison, path: Path) -> Path:

@@ -21,7 +21,7 @@ from ..surface import PredefinedTimeSurface
 from ..trial import TimeGrid
 from .config import ExperimentConfig
 from .plots import write_figures
-from .report import console_table, settling_verdict, write_report
+from .report import CONSOLE_WIDTH, console_table, settling_verdict, write_report
 
 __all__ = ["Experiment", "build_experiment", "run_experiment", "write_outputs"]
 
@@ -267,14 +267,19 @@ def write_outputs(exp: Experiment, result: ILCResult, out: Path, *, html: bool =
 
 
 def summary(exp: Experiment, result: ILCResult) -> str:
-    """Console summary: derived defaults, per-trial table, ρ."""
+    """Console summary: derived defaults, per-trial table, ρ; lines wrapped to 100 columns (REPORT.md: whole)."""
+    import textwrap
+
+    def wrap(text: str) -> list[str]:
+        return textwrap.wrap(text, CONSOLE_WIDTH, subsequent_indent="    ", break_on_hyphens=False) or [""]
+
     lines = [
-        *exp.notes,
+        *(line for note in exp.notes for line in wrap(note)),
         "",
         console_table(result),
         "",
-        _convergence_line(exp, result),
-        "settling before Ts: " + settling_verdict(result).replace("**", ""),
+        *wrap(_convergence_line(exp, result)),
+        *wrap("settling before Ts: " + settling_verdict(result).replace("**", "")),
     ]
     return "\n".join(lines)
 

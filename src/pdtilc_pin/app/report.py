@@ -138,12 +138,66 @@ def markdown_table(result: ILCResult) -> str:
     return "\n".join(lines)
 
 
+CONSOLE_WIDTH = 100
+"""Terminal tables fit this many columns whatever the number of joints (per-joint figures go to the files)."""
+
+
+def plain_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """An aligned plain-text table (first column left-aligned, the others right-aligned)."""
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)] if rows else [len(h) for h in head]
+    fmt = "  ".join(f"{{:<{w}}}" if i == 0 else f"{{:>{w}}}" for i, w in enumerate(widths))
+    lines = [fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
+    return "\n".join(line.rstrip() for line in lines)
+
+
 def console_table(result: ILCResult) -> str:
-    """Per-trial metrics as an aligned plain-text table."""
-    head, rows = _rows(result)
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+    """Per-trial metrics as an aligned plain-text table of at most :data:`CONSOLE_WIDTH` columns.
+
+    Across the joints it shows the worst (and, for mean |e| after Ts, the mean) value, so a 7-joint
+    arm prints as narrow a table as the paper's 2-joint one; REPORT.md and metrics.json keep every
+    joint, the largest torque step and TV(u).
+    """
+    head = [
+        ("trial", ""),
+        ("mean|e| ≥ Ts", "worst [rad]"),
+        ("mean|e| ≥ Ts", "mean [rad]"),
+        ("max|e| ≥ Ts", "[rad]"),
+        ("settled [s]", "latest (S≡0)"),
+        ("peak|u| late", "worst [N·m]"),
+        ("max ρ", ""),
+        ("peak|u|", "worst [N·m]"),
+    ]
+    rows = []
+    for k, m in enumerate(result.metrics, start=1):
+        settle = [math.inf if not math.isfinite(x) else x for x in m.settling_time]
+        j = max(range(len(settle)), key=lambda i: settle[i])
+        latest = (
+            f"{m.settling_time[j]:.2f} ({m.settling_bound[j]:.2f})"
+            if math.isfinite(m.settling_time[j])
+            else f"never ({m.settling_bound[j]:.2f})"
+        )
+        rows.append(
+            [
+                str(k),
+                _fmt(max(m.mae_after_ts)),
+                _fmt(float(np.mean(m.mae_after_ts))),
+                _fmt(max(m.max_error_after_ts)),
+                latest,
+                f"{max(m.peak_torque_after_transient):.1f}",
+                f"{m.rho_max:.4f}",
+                f"{max(m.peak_torque):.1f}",
+            ]
+        )
+    widths = [max(len(h1), len(h2), *(len(r[i]) for r in rows)) for i, (h1, h2) in enumerate(head)]
     fmt = "  ".join(f"{{:>{w}}}" for w in widths)
-    return "\n".join([fmt.format(*head), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows])
+    lines = [fmt.format(*(h[0] for h in head)), fmt.format(*(h[1] for h in head))]
+    lines += [fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
+    n = result.mae_after_ts.shape[1]
+    lines.append(
+        f"worst / mean over the {n} joints; late: after the first {result.metrics[0].transient_s:g} s; "
+        "every joint in REPORT.md"
+    )
+    return "\n".join(line.rstrip() for line in lines)
 
 
 def _eps_text(meta: dict) -> str:

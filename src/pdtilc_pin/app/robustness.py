@@ -42,7 +42,15 @@ from .config import ExperimentConfig
 from .experiment import build_experiment, run_built
 from .report import bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
-__all__ = ["CONVERGED_TOL", "SCENARIOS", "RobustnessRow", "robustness_table", "run_robustness", "write_robustness"]
+__all__ = [
+    "CONVERGED_TOL",
+    "SCENARIOS",
+    "RobustnessRow",
+    "robustness_console",
+    "robustness_table",
+    "run_robustness",
+    "write_robustness",
+]
 
 CONVERGED_TOL = 1e-3
 """mean |e| after Ts [rad] below which a joint counts as converged."""
@@ -222,6 +230,33 @@ def robustness_table(rows: list[RobustnessRow]) -> str:
             f"{_rho_text(r.rho_model)} | {_rho_text(r.rho_plant)} |"
         )
     return "\n".join(lines)
+
+
+def robustness_console(rows: list[RobustnessRow]) -> str:
+    """The table in the terminal: one block per scenario, a few columns, at most 100 characters wide."""
+    from .report import plain_table
+
+    blocks = []
+    for scenario in dict.fromkeys(r.scenario for r in rows):
+        cells = []
+        for r in (r for r in rows if r.scenario == scenario):
+            if r.diverged_at_trial is not None or r.refused:
+                outcome = f"diverged (trial {r.diverged_at_trial})" if r.diverged_at_trial is not None else "refused"
+                cells.append([r.label or r.law, outcome, "—", "—", "—", "—"])
+                continue
+            cells.append(
+                [
+                    r.label or r.law,
+                    "yes" if r.converged else "no",
+                    f"{r.final_error:.2e}",
+                    str(r.trials_to_tol) if r.trials_to_tol is not None else "—",
+                    f"{r.peak_torque:.4g}",
+                    _rho_text(r.rho_plant),
+                ]
+            )
+        head = ["law", "converged", "final [rad]", f"to {CONVERGED_TOL:g}", "peak|u| [N·m]", "max ρ plant"]
+        blocks.append(f"{scenario}\n" + plain_table(head, cells))
+    return "\n\n".join(blocks) + "\n(every column in robustness.md)"
 
 
 def write_robustness(rows: list[RobustnessRow], out: Path, *, meta: dict[str, Any] | None = None) -> list[Path]:
