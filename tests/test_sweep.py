@@ -360,6 +360,8 @@ def test_external_scheduler_runs_the_sweep_and_resumes(tmp_path, capsys, cluster
     assert "4 written now (2 diverged, 2 ok)" in capsys.readouterr().out
     assert main(["sweep", str(spec_path), "--out", str(out), "--scheduler", address]) == 0
     assert "4 already in" in capsys.readouterr().out
+    # A finished sweep leaves no lock file (nor any other empty file) in its folder.
+    assert not [p.name for p in out.rglob("*") if "lock" in p.name or (p.is_file() and p.stat().st_size == 0)]
 
 
 @pytest.mark.slow
