@@ -91,10 +91,11 @@ class ProgressPrinter:
         elapsed = time.perf_counter() - self._start
         eta = elapsed / k * (total - k)
         bar = "#" * int(20 * k / total)
+        # Up to 3 joints each; more (Panda's 7) as the worst one, so that the line stays within 100 columns.
+        errors = ", ".join(f"{x:.2e}" for x in mae) if len(mae) <= 3 else f"{max(mae):.2e} (worst of {len(mae)})"
         print(
-            f"{self.label}[{bar:<20}] trial {k}/{total}  mean|e| after Ts = "
-            + ", ".join(f"{x:.2e}" for x in mae)
-            + f" rad  ({elapsed:.1f} s, ~{eta:.0f} s left)",
+            f"{self.label}[{bar:<20}] trial {k}/{total}  mean|e| after Ts = {errors} rad  "
+            f"({elapsed:.1f} s, ~{eta:.0f} s left)",
             file=self.stream,
             flush=True,
         )

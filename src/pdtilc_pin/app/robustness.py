@@ -142,6 +142,8 @@ def run_robustness(
     peak, mass = peak_inverse_dynamics(config)
     rows = []
     for scenario in scenarios:
+        if progress is not None:
+            progress(f"== {scenario.name}")
         for name, change in law_runs(names, ablations=ablations):
             cfg = config_for(config, name, change).with_overrides(**scenario.change(peak, mass))
             rows.append(_cell(scenario.name, name, cfg, ablation_label(name, change) if change else None))
@@ -194,16 +196,15 @@ def _rho_text(value: float) -> str:
 
 
 def _line(row: RobustnessRow) -> str:
-    law = f"{row.scenario:<20} {row.label or row.law:<24} model {row.model_use:<13} bandwidth "
-    law += f"{bandwidth_text(row.feedback_bandwidth):<6}"
+    """One progress line per law, under its scenario's heading, within 100 characters (the rest is in the table)."""
+    law = f"  {row.label or row.law:<28}"
     if row.diverged_at_trial is not None:
         return f"{law} diverged in trial {row.diverged_at_trial}"
     if row.refused:
-        return f"{law} refused: {row.note}"
+        return f"{law} refused (the reason is in the JSON)"
     return (
-        f"{law} {'converged' if row.converged else 'not converged':<14} "
-        f"final {row.final_error:.3g} rad, to 1e-3 rad: {row.trials_to_tol or '—'}, peak {row.peak_torque:.4g} N·m, "
-        f"max ρ model {_rho_text(row.rho_model)} plant {_rho_text(row.rho_plant)}"
+        f"{law} {'converged' if row.converged else 'not converged':<13} final {row.final_error:.2e} rad, "
+        f"to 1e-3 rad: {row.trials_to_tol or '—'}, peak {row.peak_torque:.4g} N·m"
     )
 
 
