@@ -81,6 +81,8 @@ def test_paper_prints_the_table(capsys, tmp_path):
     # Each section's progress lines come under a heading.
     assert "\n== Against classic ILC and computed torque" in printed.err
     assert "\n== The paper's claims, measured\n" in out
+    wide = [line for line in out.splitlines() if len(line) > 100 and not line.startswith("wrote ")]
+    assert not wide, wide  # tables and claims fit 100 columns (docs/conventions.md)
 
 
 def test_bad_lambda_is_a_clean_error(capsys, tmp_path):

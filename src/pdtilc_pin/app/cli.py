@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+import textwrap
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -141,8 +142,8 @@ def _paper(args: argparse.Namespace) -> int:
         figures=figures,
     )
     print("\n== The paper's claims, measured")
-    for c in claims:
-        print(f"[{c.verdict:>11}] {c.claim}: {c.measured}")
+    for c in claims:  # wrapped to the terminal's 100 columns (REPORT.md has each claim on one line)
+        print(textwrap.fill(f"[{c.verdict:>11}] {c.claim}: {c.measured}", 100, subsequent_indent=" " * 14))
     print(
         f"\nwrote {shown / report.name} and {len(figures)} figures into {shown} in {time.perf_counter() - start:.1f} s"
     )
