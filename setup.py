@@ -55,10 +55,19 @@ def _kernel_extension(prefix: Path) -> Extension:
 
     return Extension(
         "pdtilc_pin._trial_kernel",
-        # Two units: engine.cpp over Pinocchio (calling the library's own instantiations of the
-        # algorithms, so none is compiled here), bindings.cpp over pybind11.
-        sources=["src/pdtilc_pin/_kernel/engine.cpp", "src/pdtilc_pin/_kernel/bindings.cpp"],
-        depends=["src/pdtilc_pin/_kernel/engine.hpp", "src/pdtilc_pin/_kernel/surface.hpp"],
+        # Three units: engine.cpp over Pinocchio (calling the library's own instantiations of the
+        # algorithms, so none is compiled here), linearise.cpp (∂ABA along a trial), bindings.cpp over pybind11.
+        sources=[
+            "src/pdtilc_pin/_kernel/engine.cpp",
+            "src/pdtilc_pin/_kernel/linearise.cpp",
+            "src/pdtilc_pin/_kernel/bindings.cpp",
+        ],
+        depends=[
+            "src/pdtilc_pin/_kernel/engine.hpp",
+            "src/pdtilc_pin/_kernel/surface.hpp",
+            "src/pdtilc_pin/_kernel/model.hpp",
+            "src/pdtilc_pin/_kernel/linearise.hpp",
+        ],
         include_dirs=[pybind11.get_include(), str(prefix / "include"), str(prefix / "include" / "eigen3")],
         library_dirs=[str(prefix / "lib")],
         libraries=["pinocchio_default"],

@@ -46,6 +46,10 @@ __all__ = [
     "kernel_form",
     "kernel_status",
     "kernel_surface",
+    "lifted_pass",
+    "linearise_digital",
+    "linearise_ideal",
+    "lineariser",
     "load_kernel",
     "model_arrays",
     "run_digital",
@@ -279,8 +283,12 @@ def run_digital(
     trial_index: int,
     hint: Callable[[], str] | None = None,
     record: dict[str, np.ndarray] | None = None,
+    friction: tuple[np.ndarray, np.ndarray, float] | None = None,
 ) -> KernelRun:
     """One digital-mode trial in the kernel (sim/digital.py's loop, controller.py's step).
+
+    ``friction``: the plant's (damping, Coulomb friction, smoothing width) per joint
+    (sim/plant.py PinocchioPlant), or None.
 
     ``controller`` is a :class:`~pdtilc_pin.controller.Controller` (its model, law, surface,
     reference samples, memory, q̈ estimate and torque limit), ``settings`` the
@@ -302,6 +310,9 @@ def run_digital(
     arrays = model_arrays(plant_model)
     arrays.pop("njoints")
     kernel.set_plant(**arrays)
+    if friction is not None:
+        damping, coulomb, width = friction
+        kernel.set_plant_friction(np.asarray(damping, dtype=float), np.asarray(coulomb, dtype=float), float(width))
     counts = settings.encoder_counts
     hardware = lib.Hardware(
         substeps=settings.substeps,
@@ -343,6 +354,89 @@ def _with_mu(law: LearningLaw, arrays: dict[str, np.ndarray]) -> dict[str, np.nd
     if R is not None and not law.rho_uses_mass:
         out["mu"] = np.full((len(out["q"]), R.shape[0]), np.nan)
     return out
+
+
+# -- the trial's linearisation (_kernel/linearise.cpp) -----------------------------------------
+
+
+def lineariser(model: pin.Model) -> Any | None:
+    """The kernel's ``Lineariser`` for ``model``, or None (no kernel, an old one, or an unknown joint type).
+
+    No warning when it is missing: :mod:`pdtilc_pin.linearise` then runs its numpy reference (same result).
+    """
+    module, _ = _load()
+    if module is None or not hasattr(module, "Lineariser") or not supports_model(model):
+        return None
+    a = model_arrays(model)
+    return module.Lineariser(a["parents"], a["types"], a["axes"], a["placements"], a["inertias"], a["gravity"])
+
+
+def linearise_digital(
+    lib: Any,
+    q: np.ndarray,
+    v: np.ndarray,
+    torque: np.ndarray,
+    Gp: np.ndarray,
+    Gd: np.ndarray,
+    period: float,
+    substeps: int,
+    disturbance: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """(A, B, bad) of the digital period (linearise.py ``linearise_digital``) from ``lib = lineariser(model)``.
+
+    ``bad``: −1, or the first sample whose A_i, B_i are not finite.
+    """
+    A, B, bad = lib.digital(
+        np.ascontiguousarray(q, dtype=float),
+        np.ascontiguousarray(v, dtype=float),
+        np.ascontiguousarray(torque, dtype=float),
+        np.ascontiguousarray(Gp, dtype=float),
+        np.ascontiguousarray(Gd, dtype=float),
+        float(period),
+        int(substeps),
+        None if disturbance is None else np.ascontiguousarray(disturbance, dtype=float),
+    )
+    return A, B, int(bad)
+
+
+def linearise_ideal(
+    lib: Any,
+    q: np.ndarray,
+    v: np.ndarray,
+    memory: np.ndarray,
+    qd_half: np.ndarray,
+    vd_half: np.ndarray,
+    Gp: np.ndarray,
+    Gd: np.ndarray,
+    dt: float,
+    disturbance_half: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """(A, B, B1, bad) of the ideal step (linearise.py ``linearise_ideal``) from ``lib = lineariser(model)``."""
+    c = np.ascontiguousarray
+    A, B, B1, bad = lib.ideal(
+        c(q, dtype=float),
+        c(v, dtype=float),
+        c(memory, dtype=float),
+        c(qd_half, dtype=float),
+        c(vd_half, dtype=float),
+        c(Gp, dtype=float),
+        c(Gd, dtype=float),
+        float(dt),
+        None if disturbance_half is None else c(disturbance_half, dtype=float),
+    )
+    return A, B, B1, int(bad)
+
+
+def lifted_pass(
+    direction: str, A: np.ndarray, B: np.ndarray, x: np.ndarray, outputs: int, offset: int, samples: int
+) -> np.ndarray | None:
+    """G·x (``direction = "forward"``) or Gᵀ·x (``"adjoint"``) of linearise.py's LiftedSystem in the kernel, or None."""
+    module, _ = _load()
+    name = "lifted_" + direction
+    if module is None or not hasattr(module, name):
+        return None
+    c = np.ascontiguousarray
+    return getattr(module, name)(c(A, dtype=float), c(B, dtype=float), c(x, dtype=float), outputs, offset, samples)
 
 
 # -- failures: the one status → error map ------------------------------------------------------

@@ -28,8 +28,13 @@ x_3 = x + h/2·k_2, x_4 = x + h·k_3 the chain rule gives, with F_j = ∂f/∂x 
 (δu_j the stage's input). Cost: 4 (ideal) or 4·substeps (digital) ∂ABA per sample, memory
 O(N·n²). The stage states are replayed from the trial's recorded samples, with the disturbance the
 caller gives (a law does not know d(t): zero). ``tests/test_model_based.py`` checks A, B against
-central differences of the simulated step to 1e-6 relative. This is the numpy reference; a compiled
-version (the kernel) is later work.
+central differences of the simulated step to 1e-6 relative.
+
+Two implementations of the same algebra: the compiled kernel's (``_kernel/linearise.cpp``, through
+:func:`pdtilc_pin.kernel.linearise_digital` / :func:`~pdtilc_pin.kernel.linearise_ideal`), used by default
+(``engine = "auto"``), and this module's numpy reference (``engine = "python"``, or when the kernel is
+missing); the test checks that they agree to 1e-10. :class:`LiftedSystem`'s forward and adjoint passes
+run in the kernel as well when it is there (:func:`pdtilc_pin.kernel.lifted_pass`).
 """
 
 from __future__ import annotations
@@ -40,10 +45,21 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import LinearisationError, PdtilcError
+from . import kernel
+from .exceptions import LinearisationError, ParameterError, PdtilcError
 from .robot import Robot
 
-__all__ = ["LiftedSystem", "Linearisation", "LinearisationError", "linearise_digital", "linearise_ideal"]
+__all__ = [
+    "LINEARISE_ENGINES",
+    "LiftedSystem",
+    "Linearisation",
+    "LinearisationError",
+    "linearise_digital",
+    "linearise_ideal",
+]
+
+LINEARISE_ENGINES = ("auto", "compiled", "python")
+"""``auto``: the compiled kernel when it is there, else numpy; ``compiled``: the kernel or an error; ``python``: numpy."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,17 +159,33 @@ def _rk4_jacobians(
     return qn, vn, phi, [g1, g2, g3, g4]
 
 
-def _check(*arrays: np.ndarray) -> None:
-    bad = np.zeros(len(arrays[0]), dtype=bool)
-    for arr in arrays:
-        bad |= ~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1)
-    if np.any(bad):
-        i = int(np.argmax(bad))
+def _compiled(robot: Robot, engine: str) -> object | None:
+    """The kernel's Lineariser for ``engine`` (None: run numpy)."""
+    if engine not in LINEARISE_ENGINES:
+        raise ParameterError(f"linearisation engine must be one of {LINEARISE_ENGINES}, got {engine!r}")
+    if engine == "python":
+        return None
+    lib = kernel.lineariser(robot.model)
+    if lib is None and engine == "compiled":
+        raise ParameterError(f"engine='compiled' cannot linearise: {kernel.kernel_status()} (or the kernel is older)")
+    return lib
+
+
+def _raise_bad(i: int) -> None:
+    if i >= 0:
         raise LinearisationError(
             f"the linearisation turned non-finite at sample {i} (step {i} → {i + 1}); the trial's states or "
             "torques there are not finite or M(q) is singular",
             sample=i,
         )
+
+
+def _check(*arrays: np.ndarray) -> None:
+    bad = np.zeros(len(arrays[0]), dtype=bool)
+    for arr in arrays:
+        bad |= ~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1)
+    if np.any(bad):
+        _raise_bad(int(np.argmax(bad)))
 
 
 def _pd(Gp: np.ndarray, Gd: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -174,14 +206,26 @@ def linearise_ideal(
     Gd: np.ndarray,
     dt: float,
     disturbance_half: np.ndarray | None = None,
+    *,
+    engine: str = "auto",
 ) -> Linearisation:
     """The ideal mode's step (RK4 at ``dt``, memory interpolated) along samples q, v (N+1 × n).
 
     ``qd_half``, ``vd_half``: the reference on the half-step grid (2N + 1 rows); ``memory``: u_i
-    (N+1 × n) [N·m]; feedback τ = u + Gp·(q − q_d) + Gd·(q̇ − q̇_d) (+ d on the half grid).
+    (N+1 × n) [N·m]; feedback τ = u + Gp·(q − q_d) + Gd·(q̇ − q̇_d) (+ d on the half grid);
+    ``engine``: :data:`LINEARISE_ENGINES`.
+
+    Raises:
+        LinearisationError: A_i or B_i turned non-finite (naming the sample).
+
     """
     n, N = robot.nv, len(q) - 1
     Gp, Gd = _pd(Gp, Gd, n)
+    lib = _compiled(robot, engine)
+    if lib is not None:
+        A, B, B1, bad = kernel.linearise_ideal(lib, q, v, memory, qd_half, vd_half, Gp, Gd, dt, disturbance_half)
+        _raise_bad(bad)
+        return Linearisation(A, B, B1, float(dt))
     stage = _Stage(robot, Gp, Gd)
     d = np.zeros((2 * N + 1, n)) if disturbance_half is None else np.asarray(disturbance_half, dtype=float)
     memory = np.asarray(memory, dtype=float)
@@ -210,14 +254,26 @@ def linearise_digital(
     period: float,
     substeps: int,
     disturbance_stages: np.ndarray | None = None,
+    *,
+    engine: str = "auto",
 ) -> Linearisation:
     """The digital mode's period (ZOH τ_i, ``substeps`` RK4 steps) along the sampled q, v (N+1 × n).
 
     ``torque``: the held τ_i [N·m] (the trial's applied u); the feedback on the sampled state enters A
-    as B·[Gp, Gd]. ``disturbance_stages``: d at the plant's stage times (2·N·substeps + 1 rows), or None.
+    as B·[Gp, Gd]. ``disturbance_stages``: d at the plant's stage times (2·N·substeps + 1 rows), or None;
+    ``engine``: :data:`LINEARISE_ENGINES`.
+
+    Raises:
+        LinearisationError: A_i or B_i turned non-finite (naming the sample).
+
     """
     n, N = robot.nv, len(q) - 1
     Gp, Gd = _pd(Gp, Gd, n)
+    lib = _compiled(robot, engine)
+    if lib is not None:
+        A, B, bad = kernel.linearise_digital(lib, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
+        _raise_bad(bad)
+        return Linearisation(A, B, None, float(period))
     stage = _Stage(robot, Gp * 0.0, Gd * 0.0)  # inside the period τ is held: no feedback at the stages
     sub, h = int(substeps), period / substeps
     d = np.zeros((2 * N * sub + 1, n)) if disturbance_stages is None else np.asarray(disturbance_stages, dtype=float)
@@ -291,7 +347,17 @@ class LiftedSystem:
         return int(self.B.shape[2])
 
     def forward(self, du: np.ndarray) -> np.ndarray:
-        """δy = G·δu: (samples × n) → (samples × p)."""
+        """δy = G·δu: (samples × n) → (samples × p) (in the kernel when it is there, else numpy)."""
+        out = kernel.lifted_pass("forward", self.A, self.B, du, self.outputs, self.offset, self.samples)
+        return self.forward_numpy(du) if out is None else out
+
+    def adjoint(self, lam: np.ndarray) -> np.ndarray:
+        """Gᵀ·λ: (samples × p) → (samples × n) (in the kernel when it is there, else numpy)."""
+        out = kernel.lifted_pass("adjoint", self.A, self.B, lam, self.outputs, self.offset, self.samples)
+        return self.adjoint_numpy(lam) if out is None else out
+
+    def forward_numpy(self, du: np.ndarray) -> np.ndarray:
+        """δy = G·δu: (samples × n) → (samples × p), the numpy reference."""
         y = np.zeros((self.samples, self.outputs))
         xi = np.zeros(self.A.shape[1])
         p, off = self.outputs, self.offset
@@ -300,8 +366,8 @@ class LiftedSystem:
             y[j + 1 - off] = xi[:p]
         return y
 
-    def adjoint(self, lam: np.ndarray) -> np.ndarray:
-        """Gᵀ·λ: (samples × p) → (samples × n), one backward pass μ_j = Ãᵀ_j·μ_{j+1} + Cᵀ·λ_{s(j)}."""
+    def adjoint_numpy(self, lam: np.ndarray) -> np.ndarray:
+        """Gᵀ·λ: (samples × p) → (samples × n), one backward pass μ_j = Ãᵀ_j·μ_{j+1} + Cᵀ·λ_{s(j)} (numpy)."""
         g = np.zeros((self.samples, self.n))
         mu = np.zeros(self.A.shape[1])
         p, off = self.outputs, self.offset

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "engine.hpp"
+#include "linearise.hpp"
 
 namespace py = pybind11;
 using pdtilc::Engine;
@@ -73,6 +74,12 @@ std::unique_ptr<Engine> make_kernel(const IntArray& parents, const IntArray& typ
 void set_plant(Engine& e, const IntArray& parents, const IntArray& types, const Array& axes, const Array& placements,
                const Array& inertias, const Array& gravity) {
   e.set_plant(spec_of(parents, types, axes, placements, inertias, gravity));
+}
+
+void set_plant_friction(Engine& e, const Array& damping, const Array& friction, double width) {
+  const py::ssize_t n = e.nv();
+  e.set_plant_friction(Eigen::Map<const Vec>(checked(damping, {n}, "damping"), n),
+                       Eigen::Map<const Vec>(checked(friction, {n}, "friction"), n), width);
 }
 
 Form make_form(const Array& Gs, const Array& Gr, const Array& Gp, const Array& Gd, const Array& K, const Array& Cp,
@@ -228,6 +235,119 @@ double bare_calls(Engine& e, const Array& q, const Array& v, long reps) {
   return e.bare_calls(qp, vp, reps);
 }
 
+
+// -- the trial's linearisation (linearise.hpp; kernel.py linearise_digital / linearise_ideal / lifted_*) --------
+
+std::unique_ptr<pdtilc::Lineariser> make_lineariser(const IntArray& parents, const IntArray& types, const Array& axes,
+                                                    const Array& placements, const Array& inertias,
+                                                    const Array& gravity) {
+  return std::make_unique<pdtilc::Lineariser>(spec_of(parents, types, axes, placements, inertias, gravity));
+}
+
+py::tuple lin_digital(pdtilc::Lineariser& L, const Array& q, const Array& v, const Array& torque, const Array& Gp,
+                      const Array& Gd, double period, int substeps, const py::object& dist) {
+  const py::ssize_t n = L.nv();
+  if (q.ndim() != 2 || q.shape(0) < 2) throw std::invalid_argument("kernel argument q must have N + 1 >= 2 rows");
+  if (substeps < 1 || !(period > 0.0)) throw std::invalid_argument("kernel arguments period > 0, substeps >= 1");
+  const py::ssize_t rows = q.shape(0), N = rows - 1;
+  const double* qp = checked(q, {rows, n}, "q");
+  const double* vp = checked(v, {rows, n}, "v");
+  const double* tp = checked(torque, {rows, n}, "torque");
+  const Mat gp = matrix(Gp, n, "Gp"), gd = matrix(Gd, n, "Gd");
+  Array darr;
+  const double* dp = nullptr;
+  if (!dist.is_none()) {
+    darr = dist.cast<Array>();
+    dp = checked(darr, {2 * N * substeps + 1, n}, "disturbance");
+  }
+  Array A({N, 2 * n, 2 * n}), B({N, 2 * n, n});
+  long bad;
+  {
+    py::gil_scoped_release release;
+    bad = L.digital(static_cast<int>(N), qp, vp, tp, gp, gd, period, substeps, dp, A.mutable_data(), B.mutable_data());
+  }
+  return py::make_tuple(A, B, bad);
+}
+
+py::tuple lin_ideal(pdtilc::Lineariser& L, const Array& q, const Array& v, const Array& memory, const Array& qd,
+                    const Array& vd, const Array& Gp, const Array& Gd, double dt, const py::object& dist) {
+  const py::ssize_t n = L.nv();
+  if (q.ndim() != 2 || q.shape(0) < 2) throw std::invalid_argument("kernel argument q must have N + 1 >= 2 rows");
+  const py::ssize_t rows = q.shape(0), N = rows - 1, half = 2 * N + 1;
+  const double* qp = checked(q, {rows, n}, "q");
+  const double* vp = checked(v, {rows, n}, "v");
+  const double* mp = checked(memory, {rows, n}, "memory");
+  const double* qdp = checked(qd, {half, n}, "qd");
+  const double* vdp = checked(vd, {half, n}, "vd");
+  const Mat gp = matrix(Gp, n, "Gp"), gd = matrix(Gd, n, "Gd");
+  Array darr;
+  const double* dp = nullptr;
+  if (!dist.is_none()) {
+    darr = dist.cast<Array>();
+    dp = checked(darr, {half, n}, "disturbance");
+  }
+  Array A({N, 2 * n, 2 * n}), B({N, 2 * n, n}), B1({N, 2 * n, n});
+  long bad;
+  {
+    py::gil_scoped_release release;
+    bad = L.ideal(static_cast<int>(N), qp, vp, mp, qdp, vdp, gp, gd, dt, dp, A.mutable_data(), B.mutable_data(),
+                  B1.mutable_data());
+  }
+  return py::make_tuple(A, B, B1, bad);
+}
+
+// (J, nx, n) of a lifted system's A (J×nx×nx) and B (J×nx×n).
+std::vector<py::ssize_t> lifted_dims(const Array& A, const Array& B) {
+  if (A.ndim() != 3 || B.ndim() != 3 || A.shape(1) != A.shape(2) || B.shape(0) != A.shape(0) ||
+      B.shape(1) != A.shape(1))
+    throw std::invalid_argument("kernel arguments A (J, nx, nx) and B (J, nx, n) do not match");
+  return {A.shape(0), A.shape(1), B.shape(2)};
+}
+
+Array lifted_forward(const Array& A, const Array& B, const Array& du, int outputs, int offset, py::ssize_t samples) {
+  const auto d = lifted_dims(A, B);
+  if (outputs < 1 || outputs > d[1] || offset < 0 || offset > 1 || d[0] + 1 - offset > samples)
+    throw std::invalid_argument("kernel arguments outputs, offset, samples do not fit the lifted system");
+  const double* up = checked(du, {samples, d[2]}, "du");
+  Array y({samples, static_cast<py::ssize_t>(outputs)});
+  std::fill(y.mutable_data(), y.mutable_data() + samples * outputs, 0.0);
+  py::gil_scoped_release release;
+  pdtilc::lifted_forward(static_cast<int>(d[0]), static_cast<int>(d[1]), static_cast<int>(d[2]), outputs, offset,
+                         A.data(), B.data(), up, y.mutable_data());
+  return y;
+}
+
+Array lifted_adjoint(const Array& A, const Array& B, const Array& lam, int outputs, int offset, py::ssize_t samples) {
+  const auto d = lifted_dims(A, B);
+  if (outputs < 1 || outputs > d[1] || offset < 0 || offset > 1 || d[0] + 1 - offset > samples)
+    throw std::invalid_argument("kernel arguments outputs, offset, samples do not fit the lifted system");
+  const double* lp = checked(lam, {samples, static_cast<py::ssize_t>(outputs)}, "lam");
+  Array g({samples, d[2]});
+  std::fill(g.mutable_data(), g.mutable_data() + samples * d[2], 0.0);
+  py::gil_scoped_release release;
+  pdtilc::lifted_adjoint(static_cast<int>(d[0]), static_cast<int>(d[1]), static_cast<int>(d[2]), outputs, offset,
+                         A.data(), B.data(), lp, g.mutable_data());
+  return g;
+}
+
+void register_linearise(py::module_& m) {
+  py::class_<pdtilc::Lineariser>(m, "Lineariser", "The controller's model, and the linearisation of a finished trial")
+      .def(py::init(&make_lineariser), py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
+           py::arg("inertias"), py::arg("gravity"))
+      .def_property_readonly("nv", &pdtilc::Lineariser::nv)
+      .def_property_readonly("calls", &pdtilc::Lineariser::dABA_calls)
+      .def("digital", &lin_digital, py::arg("q"), py::arg("v"), py::arg("torque"), py::arg("Gp"), py::arg("Gd"),
+           py::arg("period"), py::arg("substeps"), py::arg("disturbance") = py::none())
+      .def("ideal", &lin_ideal, py::arg("q"), py::arg("v"), py::arg("memory"), py::arg("qd"), py::arg("vd"),
+           py::arg("Gp"), py::arg("Gd"), py::arg("dt"), py::arg("disturbance") = py::none());
+  m.def("lifted_forward", &lifted_forward, py::arg("A"), py::arg("B"), py::arg("du"), py::arg("outputs"),
+        py::arg("offset"), py::arg("samples"));
+  m.def("lifted_adjoint", &lifted_adjoint, py::arg("A"), py::arg("B"), py::arg("lam"), py::arg("outputs"),
+        py::arg("offset"), py::arg("samples"));
+}
+
+// -- end of the linearisation block ------------------------------------------------------------------------------
+
 }  // namespace
 
 PYBIND11_MODULE(_trial_kernel, m) {
@@ -249,6 +369,7 @@ PYBIND11_MODULE(_trial_kernel, m) {
       .def(py::init(&make_kernel), py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
            py::arg("inertias"), py::arg("gravity"))
       .def_property_readonly("nv", &Engine::nv)
+      .def("set_plant_friction", &set_plant_friction, py::arg("damping"), py::arg("friction"), py::arg("width"))
       .def("set_plant", &set_plant, py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
            py::arg("inertias"), py::arg("gravity"))
       .def("run_ideal", &run_ideal, py::arg("form"), py::arg("surface"), py::arg("qd"), py::arg("vd"), py::arg("ad"),
@@ -259,4 +380,5 @@ PYBIND11_MODULE(_trial_kernel, m) {
            py::arg("noise_q"), py::arg("noise_v"), py::arg("x0"), py::arg("dt"), py::arg("bound"))
       .def("time_terms", &time_terms, py::arg("q"), py::arg("v"), py::arg("reps"), py::arg("repeats") = 5)
       .def("bare_calls", &bare_calls, py::arg("q"), py::arg("v"), py::arg("reps"));
+  register_linearise(m);
 }

@@ -34,6 +34,7 @@
 #include <stdexcept>
 
 #include "engine.hpp"
+#include "model.hpp"
 
 namespace pdtilc {
 
@@ -66,39 +67,6 @@ const Mat& call_crba(const Model& m, Data& d, const CRef& q) {
   pinocchio::crba(m, d, q);
   d.M.triangularView<Eigen::StrictlyLower>() = d.M.transpose();
   return d.M;
-}
-
-Model build_model(const ModelSpec& s) {
-  Model model;
-  for (long i = 1; i < s.njoints; ++i) {
-    const double* pl = s.placements + 12 * i;
-    Eigen::Matrix3d R;
-    R << pl[0], pl[1], pl[2], pl[3], pl[4], pl[5], pl[6], pl[7], pl[8];
-    const SE3 placement(R, Eigen::Vector3d(pl[9], pl[10], pl[11]));
-    const Eigen::Vector3d axis(s.axes[3 * i], s.axes[3 * i + 1], s.axes[3 * i + 2]);
-    const std::string name = "j" + std::to_string(i);
-    const auto parent = static_cast<pinocchio::JointIndex>(s.parents[i]);
-    pinocchio::JointModel joint;
-    switch (s.types[i]) {
-      case RX: joint = pinocchio::JointModelRX(); break;
-      case RY: joint = pinocchio::JointModelRY(); break;
-      case RZ: joint = pinocchio::JointModelRZ(); break;
-      case RU: joint = pinocchio::JointModelRevoluteUnaligned(axis); break;
-      case PX: joint = pinocchio::JointModelPX(); break;
-      case PY: joint = pinocchio::JointModelPY(); break;
-      case PZ: joint = pinocchio::JointModelPZ(); break;
-      case PU: joint = pinocchio::JointModelPrismaticUnaligned(axis); break;
-      default: throw std::invalid_argument("unknown joint type code " + std::to_string(s.types[i]));
-    }
-    const pinocchio::JointIndex id = model.addJoint(parent, joint, placement, name);
-    const double* in = s.inertias + 10 * i;
-    Eigen::Matrix3d I;
-    I << in[4], in[5], in[7], in[5], in[6], in[8], in[7], in[8], in[9];
-    // Set, not append: the inertia is copied bit for bit from the Python model.
-    model.inertias[id] = Inertia(in[0], Eigen::Vector3d(in[1], in[2], in[3]), I);
-  }
-  model.gravity.linear(Eigen::Vector3d(s.gravity[0], s.gravity[1], s.gravity[2]));
-  return model;
 }
 
 // The per-evaluation vectors of the law (sized once per trial: no allocation in the loop).
@@ -224,6 +192,39 @@ double thread_seconds() {
 
 }  // namespace
 
+pinocchio::Model build_model(const ModelSpec& s) {
+  Model model;
+  for (long i = 1; i < s.njoints; ++i) {
+    const double* pl = s.placements + 12 * i;
+    Eigen::Matrix3d R;
+    R << pl[0], pl[1], pl[2], pl[3], pl[4], pl[5], pl[6], pl[7], pl[8];
+    const SE3 placement(R, Eigen::Vector3d(pl[9], pl[10], pl[11]));
+    const Eigen::Vector3d axis(s.axes[3 * i], s.axes[3 * i + 1], s.axes[3 * i + 2]);
+    const std::string name = "j" + std::to_string(i);
+    const auto parent = static_cast<pinocchio::JointIndex>(s.parents[i]);
+    pinocchio::JointModel joint;
+    switch (s.types[i]) {
+      case RX: joint = pinocchio::JointModelRX(); break;
+      case RY: joint = pinocchio::JointModelRY(); break;
+      case RZ: joint = pinocchio::JointModelRZ(); break;
+      case RU: joint = pinocchio::JointModelRevoluteUnaligned(axis); break;
+      case PX: joint = pinocchio::JointModelPX(); break;
+      case PY: joint = pinocchio::JointModelPY(); break;
+      case PZ: joint = pinocchio::JointModelPZ(); break;
+      case PU: joint = pinocchio::JointModelPrismaticUnaligned(axis); break;
+      default: throw std::invalid_argument("unknown joint type code " + std::to_string(s.types[i]));
+    }
+    const pinocchio::JointIndex id = model.addJoint(parent, joint, placement, name);
+    const double* in = s.inertias + 10 * i;
+    Eigen::Matrix3d I;
+    I << in[4], in[5], in[7], in[5], in[6], in[8], in[7], in[8], in[9];
+    // Set, not append: the inertia is copied bit for bit from the Python model.
+    model.inertias[id] = Inertia(in[0], Eigen::Vector3d(in[1], in[2], in[3]), I);
+  }
+  model.gravity.linear(Eigen::Vector3d(s.gravity[0], s.gravity[1], s.gravity[2]));
+  return model;
+}
+
 Gain::Gain(const Mat& m) {
   used = m.cwiseAbs().maxCoeff() != 0.0;
   Mat off = m;
@@ -252,6 +253,9 @@ struct Engine::Impl {
   Data data, solve_data;
   std::unique_ptr<Model> plant_model;  // null: the plant is the model itself
   std::unique_ptr<Data> plant_data;
+  // The plant's joint friction f_p(q̇) = damping∘q̇ + friction∘tanh(q̇/width) (none when empty).
+  Vec damping, friction;
+  double friction_width = 1.0;
 
   explicit Impl(const ModelSpec& s)
       : model(build_model(s)),
@@ -273,6 +277,16 @@ void Engine::set_plant(const ModelSpec& plant) {
   if (m->nv != impl_->model.nv) throw std::invalid_argument("the plant must have as many joints as the model");
   impl_->plant_data = std::make_unique<Data>(*m);
   impl_->plant_model = std::move(m);
+}
+
+void Engine::set_plant_friction(const Vec& damping, const Vec& friction, double width) {
+  const int n = impl_->model.nv;
+  if (damping.size() != n || friction.size() != n || !(width > 0.0))
+    throw std::invalid_argument("plant damping and friction need one value per joint and the width must be > 0");
+  const bool any = damping.cwiseAbs().maxCoeff() != 0.0 || friction.cwiseAbs().maxCoeff() != 0.0;
+  impl_->damping = any ? damping : Vec();
+  impl_->friction = any ? friction : Vec();
+  impl_->friction_width = width;
 }
 
 Result Engine::run_ideal(const Form& f, const Surface& sf, const Inputs& in, const Outputs& o) {
@@ -376,6 +390,12 @@ Result Engine::run_digital(const Form& f, const Surface& sf, const Hardware& hw,
   Work w(n);
   RK4 b(n);
   Vec q = Eigen::Map<const Vec>(in.x0, n), v = Eigen::Map<const Vec>(in.x0 + n, n);
+  // rhs −= damping∘q̇ + friction∘tanh(q̇/width) (sim/plant.py PinocchioPlant.joint_friction).
+  const bool friction_on = m.damping.size() == n;
+  const double inv_width = 1.0 / m.friction_width;
+  auto plant_friction = [&](const Vec& vs, Vec& rhs) {
+    for (int j = 0; j < n; ++j) rhs[j] -= m.damping[j] * vs[j] + m.friction[j] * std::tanh(vs[j] * inv_width);
+  };
   Vec qm(n), vm(n), a = Vec::Zero(n), a_prev = Vec::Zero(n), v_prev = Vec::Zero(n), s0 = Vec::Zero(n), u(n), tau(n);
   double* tq = o.rows[8];
   double* tv = o.rows[9];
@@ -440,14 +460,16 @@ Result Engine::run_digital(const Form& f, const Surface& sf, const Hardware& hw,
       tau.setZero();
     }
     for (int j = 0; j < n; ++j) o.rows[10][row + j] = tau[j];
-    // The plant: RK4 substeps under τ + d at the stage times.
+    // The plant: RK4 substeps under τ + d − f_p(q̇) at the stage times.
     for (int k = 0; k < sub; ++k) {
       const double* d = in.disturbance + (2L * i * sub + 2L * k) * n;
       w.rhs = tau + Eigen::Map<const Vec>(d, n);
+      if (friction_on) plant_friction(v, w.rhs);
       b.a1 = call_aba(plant_model, plant_data, q, v, w.rhs);
       ++r.aba;
       rk4_step(q, v, h, b, [&](int s, const Vec& qs, const Vec& vs, Vec& out) {
         w.rhs = tau + Eigen::Map<const Vec>(d + (s == 3 ? 2 : 1) * n, n);
+        if (friction_on) plant_friction(vs, w.rhs);
         out = call_aba(plant_model, plant_data, qs, vs, w.rhs);
         ++r.aba;
         return true;

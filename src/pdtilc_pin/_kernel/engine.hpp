@@ -110,6 +110,8 @@ class Engine {
   int nv() const;
   // The plant of the digital mode (default: the controller's model itself).
   void set_plant(const ModelSpec& plant);
+  // The plant's joint friction f_p(q̇) = damping∘q̇ + friction∘tanh(q̇/width) [N·m] (zeros: none).
+  void set_plant_friction(const Vec& damping, const Vec& friction, double width);
 
   // The ideal mode: RK4 on the model with the law's exact algebraic loop; inputs on the
   // half-step grid (2·steps + 1 rows), outputs on the samples (steps + 1 rows).
