@@ -224,7 +224,7 @@ def test_the_core_imports_without_mujoco(monkeypatch):
 @pytest.mark.parametrize(
     "plant, message",
     [
-        ({"friction": 1.0}, "plant friction needs engine = 'mujoco'"),
+        ({"armature": 0.1}, "plant armature needs engine = 'mujoco'"),
         ({"engine": "bullet"}, "plant.engine must be one of 'pinocchio', 'mujoco'"),
         ({"engine": "mujoco", "damping": -1.0}, "plant.damping must be >= 0"),
         ({"engine": "mujoco", "integrator": "leapfrog"}, "plant.integrator must be one of"),

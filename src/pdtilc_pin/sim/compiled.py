@@ -48,12 +48,14 @@ def _run_compiled(
     ).arrays
 
 
-def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot) -> str:
+def compiled_digital(lib: Any, law: LearningLaw, robot: Robot, plant: Robot, *, friction: bool = False) -> str:
     """The empty string when the compiled kernel can run this digital trial, else why not."""
     if lib is None:
         return kernel.kernel_status()
     if not hasattr(lib.Kernel, "run_digital"):
         return "the compiled kernel predates the digital mode (rebuild it)"
+    if friction and not hasattr(lib.Kernel, "set_plant_friction"):
+        return "the compiled kernel predates the plant's joint friction (rebuild it)"
     if law.form() is None:
         return f"the law {type(law).__qualname__} has no generic feedback form"
     if not (kernel.supports_model(robot.model) and kernel.supports_model(plant.model)):
@@ -73,6 +75,7 @@ def run_digital_trial_compiled(
     divergence_bound: float = 1.0e4,
     trial_index: int = 1,
     record: dict[str, np.ndarray] | None = None,
+    friction: tuple[np.ndarray, np.ndarray, float] | None = None,
 ) -> Trial:
     """:func:`run_digital_trial` in the compiled kernel (:func:`pdtilc_pin.kernel.run_digital`): the same trial."""
     steps, n = controller.grid.steps, plant.nv
@@ -89,6 +92,7 @@ def run_digital_trial_compiled(
         hint=lambda: digital_instability(controller.law, controller.robot, np.asarray(x0)[:n], controller.period),
         trial_index=trial_index,
         record=record,
+        friction=friction,
     ).arrays
     names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot", "s0")
     rho = _rho_along(controller.law, None, out["mu"])

@@ -27,7 +27,7 @@ from ..trial import DEFAULT_DIVERGENCE_BOUND, TimeGrid, Trial
 from .compiled import _run_compiled, compiled_digital, run_digital_trial_compiled
 from .digital import DigitalSettings, digital_instability, draw_trial_noise, run_digital_trial
 from .ideal import _run_python, _StageInputs
-from .plant import PinocchioPlant, Plant, as_plant
+from .plant import FRICTION_WIDTH, PinocchioPlant, Plant, as_plant
 from .setup import TrialSetup
 
 __all__ = ["ENGINES", "run_trial", "simulate_trial"]
@@ -173,7 +173,7 @@ def _run_digital(
     if engine != "python":
         if isinstance(plant, PinocchioPlant):
             lib = kernel.load_kernel()
-            why_not = compiled_digital(lib, law, robot, plant.robot)
+            why_not = compiled_digital(lib, law, robot, plant.robot, friction=plant.has_friction)
         else:
             why_not = f"the compiled digital loop runs the Pinocchio plant only, not {type(plant).__name__}"
         if not why_not:
@@ -188,6 +188,7 @@ def _run_digital(
                 disturbance=disturbance,
                 divergence_bound=bound,
                 trial_index=trial_index,
+                friction=(*plant.friction_arrays(), FRICTION_WIDTH) if plant.has_friction else None,
             )
         if engine == "compiled":
             raise ParameterError(f"engine='compiled' cannot run this digital trial: {why_not}")

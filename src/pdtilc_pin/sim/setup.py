@@ -56,8 +56,9 @@ class PlantSettings:
         engine: ``"pinocchio"`` (the robot's model) or ``"mujoco"`` (needs the ``mujoco`` extra).
         payload: point mass at the end-effector frame [kg]; mass_scale: factor on every link's mass and
             rotational inertia.
-        friction: Coulomb friction per joint [N·m] (MuJoCo's ``frictionloss``); damping: viscous
-            damping per joint [N·m·s/rad]; armature: rotor inertia per joint [kg·m²] (MuJoCo only).
+        friction: Coulomb friction per joint [N·m] (MuJoCo: its ``frictionloss``; Pinocchio: F_c·tanh(q̇/w),
+            w = :data:`~pdtilc_pin.sim.plant.FRICTION_WIDTH`); damping: viscous damping per joint [N·m·s/rad]
+            (both engines); armature: rotor inertia per joint [kg·m²] (MuJoCo only). A number or one per joint.
         model: a MuJoCo MJCF file to use instead of the URDF (joints matched to the URDF's by name).
         integrator: MuJoCo's integrator (:data:`MUJOCO_INTEGRATORS`); its timestep is Tc / substeps.
         servo: the robot's own joint servo (``[plant.servo]``, :class:`~pdtilc_pin.sim.servo.ServoSettings`):
@@ -81,18 +82,23 @@ class PlantSettings:
         if self.integrator not in MUJOCO_INTEGRATORS:
             raise ParameterError(f"plant integrator must be one of {MUJOCO_INTEGRATORS}, got {self.integrator!r}")
         if self.engine == "pinocchio":
-            extra = [k for k in ("friction", "damping", "armature") if np.any(np.asarray(getattr(self, k)) != 0)]
+            extra = [k for k in ("armature",) if np.any(np.asarray(getattr(self, k)) != 0)]
             if extra or self.model is not None:
                 named = ", ".join(extra + (["model"] if self.model is not None else []))
                 raise ParameterError(
-                    f"plant {named} needs engine = 'mujoco' (the Pinocchio plant has no friction, damping, "
-                    "armature or MJCF model)"
+                    f"plant {named} needs engine = 'mujoco' (the Pinocchio plant has no armature or MJCF model)"
                 )
 
     @property
     def changes_model(self) -> bool:
         """True when the plant differs from the controller's model (or is another engine)."""
-        return self.engine != "pinocchio" or self.payload != 0.0 or self.mass_scale != 1.0 or self.servo is not None
+        return (
+            self.engine != "pinocchio"
+            or self.payload != 0.0
+            or self.mass_scale != 1.0
+            or self.servo is not None
+            or bool(np.any(np.asarray(self.friction) != 0) or np.any(np.asarray(self.damping) != 0))
+        )
 
     def build(self, robot: Robot, *, base_dir: str | Path | None = None) -> Plant:
         """The plant for ``robot`` (the controller's model), built once per run (with its servo, if any)."""
@@ -108,7 +114,12 @@ class PlantSettings:
 
     def _build_arm(self, robot: Robot, *, base_dir: str | Path | None = None) -> Plant:
         if self.engine == "pinocchio":
-            return PinocchioPlant(plant_robot(robot, payload=self.payload, mass_scale=self.mass_scale))
+            n = robot.nv
+            return PinocchioPlant(
+                plant_robot(robot, payload=self.payload, mass_scale=self.mass_scale),
+                damping=_per_joint(self.damping, n, "damping", "N·m·s/rad"),
+                friction=_per_joint(self.friction, n, "friction", "N·m"),
+            )
         try:
             from .mujoco_plant import MuJoCoPlant
         except ImportError as err:
@@ -169,7 +180,7 @@ class TrialSetup:
 
     def __post_init__(self) -> None:
         plant = None if self.plant is None else as_plant(self.plant)
-        if isinstance(plant, PinocchioPlant) and plant.robot is self.robot:
+        if isinstance(plant, PinocchioPlant) and plant.robot is self.robot and not plant.has_friction:
             plant = None  # the robot itself: the default
         object.__setattr__(self, "plant", plant)
         if plant is not None:
