@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import pdtilc_pin as p
+from pdtilc_pin import kernel
 from pdtilc_pin.laws import GradientILC, LawContext, NormOptimalILC, law_from_params
 from pdtilc_pin.laws.base import TrialModel
 from pdtilc_pin.learning import run_setup, trial_model
@@ -33,8 +34,13 @@ def _pd(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return np.diag(rng.uniform(5.0, 20.0, n)), np.diag(rng.uniform(1.0, 5.0, n))
 
 
+ENGINES = ["python"] + (["compiled"] if kernel.kernel_status() == "compiled" else [])
+"""The linearisation's numpy reference, and the compiled kernel's when it is built."""
+
+
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("name", ["two_link", "ur5"])
-def test_ideal_linearisation_matches_finite_differences_of_the_simulated_trial(name):
+def test_ideal_linearisation_matches_finite_differences_of_the_simulated_trial(name, engine):
     """A_i, B_i, B'_i against central differences of the numpy engine's trial (RK4, memory interpolated)."""
     robot, ref = _arm(name)
     n, dt, steps = robot.nv, 1e-3, 3
@@ -48,7 +54,7 @@ def test_ideal_linearisation_matches_finite_differences_of_the_simulated_trial(n
     run = lambda x, m: simulate_trial(robot, ref, SURFACE, law, x, m, grid, engine="python")  # noqa: E731
     trial = run(x0, mem)
     qh, vh, _ = sample_reference(ref, grid.half_times, n)
-    lin = linearise_ideal(robot, trial.q, trial.v, mem, qh, vh, -Kp, -Kd, dt)
+    lin = linearise_ideal(robot, trial.q, trial.v, mem, qh, vh, -Kp, -Kd, dt, engine=engine)
 
     def state(x: np.ndarray, m: np.ndarray) -> np.ndarray:
         """x_2 of the simulated trial: two steps, so the time index and the replayed state both matter."""
@@ -76,8 +82,9 @@ def test_ideal_linearisation_matches_finite_differences_of_the_simulated_trial(n
     assert _rel(lin.B[1] + lin.A[1] @ lin.B1[0], np.column_stack(cols)) < 1e-6
 
 
+@pytest.mark.parametrize("engine", ENGINES)
 @pytest.mark.parametrize("name", ["two_link", "ur5"])
-def test_digital_linearisation_matches_finite_differences_of_the_plant_step(name):
+def test_digital_linearisation_matches_finite_differences_of_the_plant_step(name, engine):
     """One control period: τ = u + Gp·e + Gd·ė held, the Pinocchio plant's RK4 substeps."""
     robot, ref = _arm(name)
     n, tc, sub = robot.nv, 1e-3, 2
@@ -96,13 +103,43 @@ def test_digital_linearisation_matches_finite_differences_of_the_plant_step(name
 
         tau = u - Kp @ (x[:n] - qd[0]) - Kd @ (x[n:] - vd[0])
         lin = linearise_digital(
-            robot, np.array([x[:n]] * 2), np.array([x[n:]] * 2), np.array([tau] * 2), -Kp, -Kd, tc, sub
+            robot, np.array([x[:n]] * 2), np.array([x[n:]] * 2), np.array([tau] * 2), -Kp, -Kd, tc, sub, engine=engine
         )
         h, hu = 1e-6, 1e-4
         A = np.column_stack([(step(x + h * c, u) - step(x - h * c, u)) / (2 * h) for c in np.eye(2 * n)])
         B = np.column_stack([(step(x, u + hu * c) - step(x, u - hu * c)) / (2 * hu) for c in np.eye(n)])
         assert lin.B1 is None
         assert _rel(lin.A[0], A) < 1e-6 and _rel(lin.B[0], B) < 1e-6
+
+
+@pytest.mark.skipif(kernel.kernel_status() != "compiled", reason="needs the compiled kernel")
+@pytest.mark.parametrize("name", ["two_link", "panda"])
+def test_the_compiled_linearisation_and_passes_equal_the_numpy_reference(name):
+    """_kernel/linearise.cpp against linearise.py on seeded random samples (full gains, a disturbance): 1e-10."""
+    robot = p.load_robot(name)
+    n, N, sub = robot.nv, 40, 2
+    rng = np.random.default_rng(5)
+    q, v, u = rng.normal(0.0, 0.5, (N + 1, n)), rng.normal(0.0, 1.0, (N + 1, n)), rng.normal(0.0, 3.0, (N + 1, n))
+    Gp, Gd = -rng.uniform(5.0, 20.0, (n, n)), -rng.uniform(1.0, 5.0, (n, n))
+    ref = linearise_digital(robot, q, v, u, Gp, Gd, 1e-3, sub, rng.normal(0.0, 0.1, (2 * N * sub + 1, n)))
+    args = (robot, q, v, u, Gp, Gd, 1e-3, sub, rng.normal(0.0, 0.1, (2 * N * sub + 1, n)))
+    pairs = [(linearise_digital(*args, engine="python"), linearise_digital(*args, engine="compiled"))]
+    half = (rng.normal(0.0, 0.5, (2 * N + 1, n)), rng.normal(0.0, 1.0, (2 * N + 1, n)))
+    args_i = (robot, q, v, u, *half, Gp, Gd, 1e-3, rng.normal(0.0, 0.1, (2 * N + 1, n)))
+    pairs.append((linearise_ideal(*args_i, engine="python"), linearise_ideal(*args_i, engine="compiled")))
+    assert ref.A.shape == (N, 2 * n, 2 * n)
+    for want, got in pairs:
+        assert _rel(got.A, want.A) < 1e-10 and _rel(got.B, want.B) < 1e-10
+        if want.B1 is not None:
+            assert got.B1 is not None and _rel(got.B1, want.B1) < 1e-10
+        for velocities in (False, True):
+            system = LiftedSystem.of(got, velocities=velocities)
+            du = rng.normal(size=(system.samples, n))
+            lam = rng.normal(size=(system.samples, system.outputs))
+            assert _rel(system.forward(du), system.forward_numpy(du)) < 1e-10
+            assert _rel(system.adjoint(lam), system.adjoint_numpy(lam)) < 1e-10
+    with pytest.raises(p.ParameterError, match="linearisation engine must be one of"):
+        linearise_digital(*args, engine="fortran")
 
 
 def _dense(lin: Linearisation, p_out: int) -> np.ndarray:
