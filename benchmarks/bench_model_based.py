@@ -52,8 +52,10 @@ def law_table(spec: str) -> dict[str, object]:
     return table
 
 
-PLANTS = ("payload", "mass_scale", "mujoco", "model")
-"""``payload``: a point mass of 20 % of the arm's moving mass at the end effector (Pinocchio plant);
+PLANTS = ("friction", "payload", "mass_scale", "mujoco", "model")
+"""``friction``: the issue's goal plant, a payload of 20 % of the arm's moving mass at the end effector, joint
+damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (smoothed over ``FRICTION_WIDTH``), on the Pinocchio
+plant (compiled kernel); ``payload``: a point mass of 20 % of the arm's moving mass at the end effector (Pinocchio plant);
 ``mass_scale``: every link 20 % heavier (Pinocchio plant); ``mujoco``: the payload plant in MuJoCo with
 joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (MuJoCo only, the Python controller);
 ``model``: the plant is the controller's model (for scale)."""
@@ -66,6 +68,8 @@ def plant_table(kind: str, mass: float) -> dict[str, object]:
     if kind == "model":
         return {}
     table: dict[str, object] = {"payload": round(0.2 * mass, 3)}
+    if kind == "friction":
+        table.update(damping=0.5, friction=1.0)
     if kind == "mujoco":
         table.update(engine="mujoco", damping=0.5, friction=1.0)
     return table
@@ -146,8 +150,8 @@ def cost(duration: float) -> dict:
     system = LiftedSystem.of(lin)  # type: ignore[arg-type]
     e = trial.e
     t_grad = _best(lambda: laws["gradient"].step(system, e, memory), 2)
-    line_search: Any = law_from_params("gradient", {"power_iterations": 0}, ctx)
-    t_line = _best(lambda: line_search.step(system, e, memory), 2)
+    powered: Any = law_from_params("gradient", {"power_iterations": 4}, ctx)
+    t_power = _best(lambda: powered.step(system, e, memory), 2)
     t_no = _best(lambda: laws["norm_optimal"].step(system, e, memory), 2)
     t_fwd = _best(lambda: system.forward(memory), 3)
     t_adj = _best(lambda: system.adjoint(e), 3)
@@ -166,7 +170,7 @@ def cost(duration: float) -> dict:
         "adjoint_pass_s": round(t_adj, 4),
         "gradient_step_s": round(t_grad, 3),
         "gradient_power_iterations": laws["gradient"].power_iterations,
-        "gradient_line_search_step_s": round(t_line, 3),
+        "gradient_power_iterations_4_step_s": round(t_power, 3),
         "norm_optimal_step_s": round(t_no, 3),
         "model_memory_MB": round((system.A.nbytes + system.B.nbytes) / 2**20, 1),
         "riccati_gain_memory_MB": round((N + 1) * n * (nx + 1) * 8 / 2**20, 1),

@@ -255,12 +255,15 @@ def linearise_digital(
     substeps: int,
     disturbance_stages: np.ndarray | None = None,
     *,
+    saturated: np.ndarray | None = None,
     engine: str = "auto",
 ) -> Linearisation:
     """The digital mode's period (ZOH τ_i, ``substeps`` RK4 steps) along the sampled q, v (N+1 × n).
 
     ``torque``: the held τ_i [N·m] (the trial's applied u); the feedback on the sampled state enters A
     as B·[Gp, Gd]. ``disturbance_stages``: d at the plant's stage times (2·N·substeps + 1 rows), or None;
+    ``saturated``: (N+1 × n) bool, True where the command was clipped to the torque limit: there
+    δτ_ij = 0, so B_i's column j and its feedback path B_i[:, j]·[Gp, Gd]_j leave (as the trial ran);
     ``engine``: :data:`LINEARISE_ENGINES`.
 
     Raises:
@@ -273,7 +276,39 @@ def linearise_digital(
     if lib is not None:
         A, B, bad = kernel.linearise_digital(lib, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
         _raise_bad(bad)
-        return Linearisation(A, B, None, float(period))
+        return _clip(Linearisation(A, B, None, float(period)), saturated, Gp, Gd)
+    return _clip(_digital_numpy(robot, q, v, torque, Gp, Gd, period, substeps, disturbance_stages), saturated, Gp, Gd)
+
+
+def _clip(lin: Linearisation, saturated: np.ndarray | None, Gp: np.ndarray, Gd: np.ndarray) -> Linearisation:
+    """Remove the saturated inputs: A_i −= B_i[:, j]·[Gp, Gd]_j and B_i[:, j] = 0 where ``saturated[i, j]``."""
+    if saturated is None:
+        return lin
+    mask = np.asarray(saturated, dtype=bool)[: lin.steps]
+    if not np.any(mask):
+        return lin
+    A, B = lin.A.copy(), lin.B.copy()
+    G = np.hstack([Gp, Gd])
+    rows = np.flatnonzero(mask.any(axis=1))
+    Bs = B[rows] * mask[rows][:, None, :]  # the columns that leave
+    A[rows] -= Bs @ G
+    B[rows] -= Bs
+    return Linearisation(A, B, None, lin.step)
+
+
+def _digital_numpy(
+    robot: Robot,
+    q: np.ndarray,
+    v: np.ndarray,
+    torque: np.ndarray,
+    Gp: np.ndarray,
+    Gd: np.ndarray,
+    period: float,
+    substeps: int,
+    disturbance_stages: np.ndarray | None,
+) -> Linearisation:
+    """The numpy reference of :func:`linearise_digital` (without saturation)."""
+    n, N = robot.nv, len(q) - 1
     stage = _Stage(robot, Gp * 0.0, Gd * 0.0)  # inside the period τ is held: no feedback at the stages
     sub, h = int(substeps), period / substeps
     d = np.zeros((2 * N * sub + 1, n)) if disturbance_stages is None else np.asarray(disturbance_stages, dtype=float)
@@ -335,6 +370,14 @@ class LiftedSystem:
         B[1:, : 2 * n] = lin.B1
         B[1:, 2 * n :] = np.eye(n)
         return cls(A, B, p, 1, N + 1)
+
+    def frozen(self, mask: np.ndarray) -> LiftedSystem:
+        """The same system with the inputs at the samples where ``mask`` (samples,) is True removed (B̃_j = 0).
+
+        Those inputs then move nothing: the gradient there is 0 and the norm-optimal Δu there is 0 (S = 0).
+        """
+        keep = ~np.asarray(mask, dtype=bool)[: self.steps]
+        return LiftedSystem(self.A, self.B * keep[:, None, None], self.outputs, self.offset, self.samples)
 
     @property
     def steps(self) -> int:

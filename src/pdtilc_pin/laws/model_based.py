@@ -67,8 +67,11 @@ DEFAULT_BANDWIDTH_HZ = 5.0
 """Default learning bandwidth f_r [Hz] of the norm-optimal input weight R = (ω_r²·M̄)⁻², ω_r = 2π·f_r."""
 UPDATE_FLOATS_PER_SAMPLE_N2 = 100
 """Peak floats per sample per n² of one update (measured with tracemalloc on Panda: 92 digital, 73 ideal)."""
-DEFAULT_POWER_ITERATIONS = 4
-"""Power iterations of GᵀQG per update for the gradient law's step β = step/λ̂ (warm-started)."""
+DEFAULT_POWER_ITERATIONS = 0
+"""Power iterations of GᵀQG per update for the gradient law's step β = step/λ̂; 0 (default): the exact line search.
+
+Measured on UR5 with the budget's PD (digital, 1 kHz): λ̂ ≈ 10 against a static gain G·T ≈ 1 (a loop resonance),
+so β = 1/λ̂ cut the error by only ≈ 10 % a trial where the line search cut it by ≈ 68 % (benchmarks/model_based.json)."""
 SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
 FEEDBACK_SPECS = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
 WEIGHT_SPECS = {
@@ -78,11 +81,44 @@ WEIGHT_SPECS = {
 }
 
 
-def default_input_weight(mass: np.ndarray, bandwidth_hz: float) -> np.ndarray:
-    """R = (ω_r²·M̄)⁻² [1/(N·m)²] for the mean inertia M̄ (n×n) and ω_r = 2π·``bandwidth_hz``."""
-    inv = np.linalg.inv(np.asarray(mass, dtype=float)) / (2.0 * math.pi * bandwidth_hz) ** 2
+def default_input_weight(mass: np.ndarray, bandwidth_hz: float, Kp: np.ndarray | None = None) -> np.ndarray:
+    """R = (K_p + ω_r²·M̄)⁻² [1/(N·m)²]: M̄ the mean inertia (n×n), K_p the in-trial PD, ω_r = 2π·``bandwidth_hz``.
+
+    K_p + ω²·M̄ is the envelope of the closed loop's dynamic stiffness |K_p + iω·K_d − ω²·M̄| (= 1/|G(ω)|),
+    so R = 1/|G_env(ω_r)|²: the model's error contracts by ρ(ω) = 1/(1 + ((K_p + ω_r²M̄)/(K_p + ω²M̄))²)
+    per trial (joint by joint). ``Kp`` None: the free-mass rule (ω_r²·M̄)⁻².
+    """
+    stiffness = (2.0 * math.pi * bandwidth_hz) ** 2 * np.asarray(mass, dtype=float)
+    if Kp is not None:
+        stiffness = stiffness + 0.5 * (np.asarray(Kp, dtype=float) + np.asarray(Kp, dtype=float).T)
+    inv = np.linalg.inv(stiffness)
     out = inv @ inv
     return np.asarray(0.5 * (out + out.T))
+
+
+def default_input_scale(Kp: np.ndarray, mass: np.ndarray) -> np.ndarray:
+    """T of the gradient law [N·m/rad]: sym(K_p) when positive definite, else the mean inertia M̄ [kg·m²].
+
+    Below the in-trial loop's band the closed loop is G(ω) ≈ K_p⁻¹ (its static stiffness), so G·T ≈ I
+    there: every joint's error falls at the same rate under β = step/λ̂ (with T = M̄, a joint whose
+    M̄_ii/K_p,ii is small learns (M̄/K_p)² times slower).
+    """
+    sym = 0.5 * (np.asarray(Kp, dtype=float) + np.asarray(Kp, dtype=float).T)
+    if np.all(np.linalg.eigvalsh(sym) > 0.0):
+        return sym
+    return np.asarray(mass, dtype=float)
+
+
+def default_bandwidth(feedback_rate: float | None) -> float:
+    """f_r [Hz] of the default R: the in-trial loop's own band ω_b/(2π), at least :data:`DEFAULT_BANDWIDTH_HZ`.
+
+    With the shared budget's PD (K_p = (ω_b/2)²·D, :mod:`.budget`) and ω_r = ω_b, the model's error below
+    the loop's band contracts by ρ ≈ (K_p/(K_p + ω_b²·M̄))² ≤ 1/25 per trial; above ω_b, ρ → 1 like
+    1/(1 + (ω_r/ω)⁴) (noise and unmodelled high frequencies are not learned).
+    """
+    if feedback_rate is None or not feedback_rate > 0.0:
+        return DEFAULT_BANDWIDTH_HZ
+    return max(DEFAULT_BANDWIDTH_HZ, feedback_rate / (2.0 * math.pi))
 
 
 class ModelBasedILC(LearningLaw):
@@ -190,10 +226,21 @@ class ModelBasedILC(LearningLaw):
             raise ShapeError(f"the trial has {len(trial.t)} samples; the law was bound to {grid.steps + 1}")
         Gp, Gd = -self.Kp, -self.Kd
         if model.mode == "digital":
-            lin = linearise_digital(robot, trial.q, trial.v, trial.u, Gp, Gd, grid.dt, model.substeps)
+            lin = linearise_digital(
+                robot, trial.q, trial.v, trial.u, Gp, Gd, grid.dt, model.substeps, saturated=self.saturated(memory, trial)
+            )
         else:
             lin = linearise_ideal(robot, trial.q, trial.v, memory, model.qd, model.vd, Gp, Gd, grid.dt)
         return LiftedSystem.of(lin, velocities=self.v_weight is not None)
+
+    def saturated(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
+        """Where the digital trial's command was clipped: u_i ≠ u_k,i − Kp·e_i − Kd·ė_i (relative 1e-9).
+
+        The controller clips u to ±torque_limit; there δτ = 0, so the linearisation drops that input
+        (:func:`~pdtilc_pin.linearise.linearise_digital`, ``saturated``).
+        """
+        raw = memory - trial.e @ self.Kp.T - trial.edot @ self.Kd.T
+        return np.abs(raw - trial.u) > 1e-9 * np.maximum(1.0, np.abs(raw))
 
     def output(self, trial: Trial) -> np.ndarray:
         """y_k = e (samples × n), or (e, ė) with a velocity weight."""
@@ -204,9 +251,17 @@ class ModelBasedILC(LearningLaw):
         return (np.asarray(trial.t) >= self.weight_from - 1e-12).astype(float)
 
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """u_{k+1} = u_k + Δu, Δu from :meth:`step` on the linearised trial."""
+        """u_{k+1} = u_k + Δu, Δu from :meth:`step` on the linearised trial; Δu = 0 before ``weight_from``.
+
+        The memory is changed only where the error is learned from: before ``weight_from`` (where the error
+        of a trial is its own, e.g. the transient from a random initial state) it stays as it is, so it
+        cannot drift there trial after trial.
+        """
         system = self.lifted(memory, trial)
-        return memory + self.step(system, self.output(trial), memory, self.sample_weight(trial))
+        weight = self.sample_weight(trial)
+        if self.weight_from > 0.0:
+            system = system.frozen(weight == 0.0)
+        return memory + self.step(system, self.output(trial), memory, weight)
 
     def step(
         self, system: LiftedSystem, e: np.ndarray, memory: np.ndarray, weight: np.ndarray | None = None
@@ -220,15 +275,7 @@ class ModelBasedILC(LearningLaw):
         cls.check_params(params, path)
         p = Params(params, path, cls.config_keys)
         n = ctx.robot.nv
-        if not (p.has("Kp") or p.has("omega") or p.has("zeta")):
-            # The weak PD these laws were tuned with, not the shared budget: the default r_weight
-            # assumes |G| ≈ 1/(M̄·ω²) across the learning band, which a 300 rad/s loop breaks
-            # (measured: norm_optimal then contracts only ≈ 15 % a trial on the paper arm).
-            p = Params({**params, "omega": DEFAULT_OMEGA}, path, cls.config_keys)
-            ctx.notes.append(
-                f"{cls.name} in-trial PD: ω = {DEFAULT_OMEGA:g} rad/s, ζ = {p.number('zeta', DEFAULT_ZETA):g}, "
-                "scaled by max M_ii (a weak PD, below the shared feedback budget)"
-            )
+        # Without Kp/Kd or omega/zeta: the shared budget's PD (laws/budget.py), as every fair law.
         Kp, Kd = pd_gains(p, ctx)
         bandwidth = velocity_rate(ctx, Kd)
         q_weight = p.gain("q_weight", n)
@@ -308,8 +355,11 @@ class GradientILC(ModelBasedILC):
         iterations = p.table.get("power_iterations", DEFAULT_POWER_ITERATIONS)
         scale = p.gain("input_scale", ctx.robot.nv)
         if scale is None:
-            scale = ctx.masses().mean(axis=0)
-            ctx.notes.append("gradient input scale T = M̄, the mean M(q) of the run (Δu = −β·T²·Gᵀ·Q·e)")
+            scale = default_input_scale(kwargs["Kp"], ctx.masses().mean(axis=0))
+            ctx.notes.append(
+                "gradient input scale T = K_p (the in-trial PD's stiffness; M̄ when K_p is not definite), "
+                "Δu = −β·T²·Gᵀ·Q·e"
+            )
         return cls(step=step, power_iterations=iterations, input_scale=scale, **kwargs)
 
     def norm_estimate(self, system: LiftedSystem, iterations: int, start: np.ndarray, weight: np.ndarray) -> float:
@@ -407,9 +457,11 @@ class NormOptimalILC(ModelBasedILC):
         n = ctx.robot.nv
         r_weight = p.gain("r_weight", n)
         if r_weight is None:
-            bandwidth = p.number("bandwidth", DEFAULT_BANDWIDTH_HZ)
-            r_weight = default_input_weight(ctx.masses().mean(axis=0), bandwidth)
-            ctx.notes.append(f"norm_optimal R = (ω_r²·M̄)⁻², ω_r = 2π·{bandwidth:g} Hz, M̄ the mean M(q) of the run")
+            bandwidth = p.number("bandwidth", default_bandwidth(kwargs["bandwidth"]))
+            r_weight = default_input_weight(ctx.masses().mean(axis=0), bandwidth, kwargs["Kp"])
+            ctx.notes.append(
+                f"norm_optimal R = (K_p + ω_r²·M̄)⁻², ω_r = 2π·{bandwidth:.4g} Hz, M̄ the mean M(q) of the run"
+            )
         return cls(r_weight=r_weight, s_weight=p.gain("s_weight", n, definite=False), **kwargs)
 
     def step(
