@@ -48,7 +48,7 @@ def law_table(spec: str) -> dict[str, object]:
     table: dict[str, object] = {"type": name}
     for item in filter(None, rest.split(",")):
         key, _, value = item.partition("=")
-        table[key] = float(value)
+        table[key] = int(value) if value.lstrip("-").isdigit() else float(value)
     return table
 
 

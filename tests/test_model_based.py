@@ -283,10 +283,10 @@ def test_both_laws_state_how_they_use_the_model():
         robot, ref, law = _paper_law(name, x0)
         qd = ref.sample(np.linspace(0.0, 10.0, 200))[0]
         masses = np.stack([robot.mass_matrix(q) for q in np.vstack([qd, x0[:, :2]])])
-        # The weak PD (ω = 10 rad/s, ζ = 1, Kd = 20·D): its velocity rate max eig(M⁻¹·Kd) over the run.
+        # The shared budget's PD: its velocity rate max eig(M⁻¹·Kd) over the run is the budget's ω_b = 0.3/Tc.
         rate = float(np.max(np.linalg.eigvals(np.linalg.solve(masses, law.Kd)).real))
         assert law.model_use == "update" and law.feedback_bandwidth == pytest.approx(rate, rel=1e-12)
-        assert 20.0 <= rate < 300.0  # below the shared budget's 0.3/Tc (laws/model_based.py says why)
+        assert rate == pytest.approx(300.0, rel=1e-9)
         assert law.needs_linearisation and law.form().n == 2
 
 
@@ -316,3 +316,68 @@ def test_a_horizon_the_memory_estimate_refuses_is_refused_before_any_trial(monke
     ):
         law.bind(trial_model(setup))
     assert law.trial_model is None
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_surface_feedback_and_saturation_in_the_digital_linearisation_match_finite_differences(engine):
+    """u = u_k − K_s·S, S = ė + φ(e) − w (Gp_i = −K_s·diag(φ'(e_i)) per sample), clipped: one period against FD."""
+    robot, ref = _arm("two_link")
+    n, tc, sub = robot.nv, 1e-3, 2
+    rng = np.random.default_rng(13)
+    Ks = np.diag(rng.uniform(5.0, 20.0, n))
+    surface = SURFACE.at_step(tc)
+    qd, vd, _ = sample_reference(ref, np.array([0.0]), n)
+    advance = PinocchioPlant(robot).start_trial(tc, sub)
+    d = np.zeros((2 * sub + 1, n))
+    w = rng.normal(0.0, 0.2, n)  # S0·exp(−α·t): fixed by the initial state, not moved by δu
+    limit = np.array([np.inf, 4.0])
+    for _ in range(3):
+        x = np.concatenate([qd[0] + rng.uniform(0.05, 0.3, n) * rng.choice([-1, 1], n), rng.normal(0.0, 1.0, n)])
+        u = rng.normal(0.0, 3.0, n) + np.array([0.0, 40.0])  # joint 2 saturates
+
+        def command(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            S = (x[n:] - vd[0]) + surface.phi(x[:n] - qd[0]) - w
+            return u - Ks @ S
+
+        def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            tau = np.clip(command(x, u), -limit, limit)
+            return np.concatenate(advance(x[:n].copy(), x[n:].copy(), tau, d))
+
+        raw = command(x, u)
+        tau = np.clip(raw, -limit, limit)
+        assert abs(raw[1]) > limit[1]
+        gp = -Ks * surface.dphi(x[:n] - qd[0])[None, :]
+        lin = linearise_digital(
+            robot, np.array([x[:n]] * 2), np.array([x[n:]] * 2), np.array([tau] * 2), np.array([gp] * 2), -Ks, tc,
+            sub, saturated=np.array([raw != tau] * 2), engine=engine,
+        )
+        h, hu = 1e-7, 1e-4
+        A = np.column_stack([(step(x + h * c, u) - step(x - h * c, u)) / (2 * h) for c in np.eye(2 * n)])
+        B = np.column_stack([(step(x, u + hu * c) - step(x, u - hu * c)) / (2 * hu) for c in np.eye(n)])
+        assert np.all(lin.B[0][:, 1] == 0.0) and np.all(B[:, 1] == 0.0)  # the clipped input moves nothing
+        assert _rel(lin.A[0], A) < 1e-6 and _rel(lin.B[0], B) < 1e-6
+
+
+def test_the_memory_stays_where_the_error_is_not_learned_from():
+    """weight_from = 1 s: Δu = 0 before it (the inputs there are frozen), and the memory learns after it."""
+    x0 = np.array([[0.1, -0.1, 0.0, 0.0]])
+    for name in ("norm_optimal", "gradient"):
+        robot, ref, law = _paper_law(name, x0, weight_from=1.0)
+        setup = TrialSetup.build(robot, ref, SURFACE, duration=2.5, digital=DigitalSettings())
+        law.bind(trial_model(setup))
+        trial = run_setup(setup, law, trials=1, initial_states=x0).trials[0]
+        memory = law.next_memory(np.zeros_like(trial.u), trial)
+        before = trial.t < 1.0 - 1e-12
+        assert np.all(memory[before] == 0.0) and np.any(memory[~before] != 0.0), name
+
+
+def test_surface_feedback_is_digital_only_and_replaces_the_pd():
+    x0 = np.zeros((1, 4))
+    robot, ref, law = _paper_law("norm_optimal", x0, surface_feedback=1)
+    assert law.Ks is not None and law.form().uses_surface and not np.any(law.form().Gp)
+    law.bind(trial_model(TrialSetup(robot, ref, SURFACE, TimeGrid(0.01, 1e-3))))
+    trial = simulate_trial(robot, ref, SURFACE, law, x0[0], None, TimeGrid(0.01, 1e-3))
+    with pytest.raises(p.ParameterError, match=r"surface_feedback linearises the digital loop only"):
+        law.next_memory(np.zeros((11, 2)), trial)
+    with pytest.raises(p.ConfigError, match=r"law\.surface_feedback replaces the PD"):
+        _paper_law("gradient", x0, surface_feedback=1, omega=5.0)

@@ -162,7 +162,7 @@ class Controller:
             self._K = np.zeros((n, n))  # q_cmd is a position: no q̈ feedback term added to it
         if law.needs_linearisation and law.trial_model is None:  # a real robot's loop: its model, digital
             qd, vd, _ = sample_reference(reference, self.grid.half_times, n)
-            law.bind(TrialModel(robot, self.grid, qd, vd, "digital"))
+            law.bind(TrialModel(robot, self.grid, qd, vd, "digital", surface=surface))
         self.memory = np.zeros((self.samples, n))
         self.trials = 0
         self._log: dict[str, np.ndarray] | None = None

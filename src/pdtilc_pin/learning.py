@@ -274,7 +274,7 @@ def trial_model(setup: TrialSetup) -> TrialModel:
     qd, vd, _ = sample_reference(setup.reference, setup.grid.half_times, setup.robot.nv)
     digital = setup.digital
     if digital is None:
-        return TrialModel(setup.robot, setup.grid, qd, vd, "ideal")
+        return TrialModel(setup.robot, setup.grid, qd, vd, "ideal", surface=setup.surface)
     return TrialModel(
         setup.robot,
         setup.grid,
@@ -284,6 +284,7 @@ def trial_model(setup: TrialSetup) -> TrialModel:
         substeps=digital.substeps,
         sensor_delay=digital.sensor_delay,
         actuator_delay=digital.actuator_delay,
+        surface=setup.surface,
     )
 
 

@@ -264,34 +264,52 @@ def linearise_digital(
     as B·[Gp, Gd]. ``disturbance_stages``: d at the plant's stage times (2·N·substeps + 1 rows), or None;
     ``saturated``: (N+1 × n) bool, True where the command was clipped to the torque limit: there
     δτ_ij = 0, so B_i's column j and its feedback path B_i[:, j]·[Gp, Gd]_j leave (as the trial ran);
-    ``engine``: :data:`LINEARISE_ENGINES`.
+    ``engine``: :data:`LINEARISE_ENGINES`. ``Gp`` may also be per sample, (N+1) × n × n (a feedback on
+    the surface S = ė + φ(e) − w: Gp_i = −K_s·diag(φ'(e_i))), then A_i = Φ_i + B_i·[Gp_i, Gd].
 
     Raises:
         LinearisationError: A_i or B_i turned non-finite (naming the sample).
 
     """
     n, N = robot.nv, len(q) - 1
+    per_sample = np.ndim(Gp) == 3
+    if per_sample:
+        rows_p = np.asarray(Gp, dtype=float)
+        if rows_p.shape != (N + 1, n, n):
+            raise PdtilcError(f"per-sample Gp must be {(N + 1, n, n)}, got {rows_p.shape}")
+        Gp = np.zeros((n, n))
     Gp, Gd = _pd(Gp, Gd, n)
     lib = _compiled(robot, engine)
     if lib is not None:
         A, B, bad = kernel.linearise_digital(lib, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
         _raise_bad(bad)
-        return _clip(Linearisation(A, B, None, float(period)), saturated, Gp, Gd)
-    return _clip(_digital_numpy(robot, q, v, torque, Gp, Gd, period, substeps, disturbance_stages), saturated, Gp, Gd)
+        lin = Linearisation(A, B, None, float(period))
+    else:
+        lin = _digital_numpy(robot, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
+    G = np.broadcast_to(np.concatenate([Gp, Gd], axis=1), (N, n, 2 * n)).copy()
+    if per_sample:
+        G[:, :, :n] = rows_p[:-1]
+        A = lin.A.copy()
+        A[:, :, :n] += lin.B @ rows_p[:-1]
+        lin = Linearisation(A, lin.B, None, lin.step)
+        _check(lin.A)
+    return _clip(lin, saturated, G)
 
 
-def _clip(lin: Linearisation, saturated: np.ndarray | None, Gp: np.ndarray, Gd: np.ndarray) -> Linearisation:
-    """Remove the saturated inputs: A_i −= B_i[:, j]·[Gp, Gd]_j and B_i[:, j] = 0 where ``saturated[i, j]``."""
+def _clip(lin: Linearisation, saturated: np.ndarray | None, G: np.ndarray) -> Linearisation:
+    """Remove the saturated inputs: A_i −= B_i[:, j]·G_i[j] and B_i[:, j] = 0 where ``saturated[i, j]``.
+
+    ``G``: the feedback [Gp_i, Gd] per step (N × n × 2n).
+    """
     if saturated is None:
         return lin
     mask = np.asarray(saturated, dtype=bool)[: lin.steps]
     if not np.any(mask):
         return lin
     A, B = lin.A.copy(), lin.B.copy()
-    G = np.hstack([Gp, Gd])
     rows = np.flatnonzero(mask.any(axis=1))
     Bs = B[rows] * mask[rows][:, None, :]  # the columns that leave
-    A[rows] -= Bs @ G
+    A[rows] -= Bs @ G[rows]
     B[rows] -= Bs
     return Linearisation(A, B, None, lin.step)
 

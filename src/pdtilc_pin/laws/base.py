@@ -287,6 +287,7 @@ class TrialModel:
         substeps: RK4 steps per period of the digital mode's model (the simulation's own number; a real
             robot's controller uses the default 2).
         sensor_delay, actuator_delay: the digital mode's delays [samples, periods].
+        surface: the run's predefined-time surface (for a law whose in-trial feedback acts on S), or None.
 
     """
 
@@ -298,6 +299,7 @@ class TrialModel:
     substeps: int = 2
     sensor_delay: int = 0
     actuator_delay: int = 0
+    surface: Any = None
 
     def __post_init__(self) -> None:
         if self.mode not in TRIAL_MODES:

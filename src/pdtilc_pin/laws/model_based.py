@@ -75,6 +75,9 @@ so β = 1/λ̂ cut the error by only ≈ 10 % a trial where the line search cut 
 SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
 FEEDBACK_SPECS = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
 WEIGHT_SPECS = {
+    "surface_feedback": ParamSpec(
+        "integer", lo=0, lo_open=False, hi=1, doc="1: in-trial feedback u = u_k − K_v·S on the surface (digital)"
+    ),
     "q_weight": GAIN,
     "v_weight": SEMIDEFINITE,
     "weight_from": ParamSpec("number", lo_open=False, doc="the error before this time [s] is not learned from"),
@@ -145,11 +148,13 @@ class ModelBasedILC(LearningLaw):
         bandwidth: float | None = None,
         weight_from: float = 0.0,
         q_filter: QFilter | None = None,
+        surface_gain: Any = None,
     ) -> None:
         if isinstance(weight_from, bool) or not isinstance(weight_from, (int, float)) or not weight_from >= 0.0:
             raise ParameterError(f"weight_from must be a time >= 0 [s], got {weight_from!r}")
         self.weight_from = float(weight_from)
         self.Kp, self.Kd = gain_matrix(Kp, "Kp", definite=False), gain_matrix(Kd, "Kd")
+        self.Ks = None if surface_gain is None else gain_matrix(surface_gain, "surface_gain")
         super().__init__(self.Kd.shape[0], q_filter)
         n = self.n
         self.q_weight = gain_matrix(q_weight, "q_weight", n=n)
@@ -157,7 +162,12 @@ class ModelBasedILC(LearningLaw):
         if self.Kp.shape != (n, n):
             raise ShapeError(f"gains Kp {self.Kp.shape} and Kd {self.Kd.shape} must have the same shape")
         self._pd_bandwidth = bandwidth
-        self._form = FeedbackForm.build(n, Gp=-self.Kp, Gd=-self.Kd)
+        if self.Ks is None:
+            self._form = FeedbackForm.build(n, Gp=-self.Kp, Gd=-self.Kd)
+        else:
+            if self.Ks.shape != (n, n):
+                raise ShapeError(f"surface_gain must be {n}×{n}, got {self.Ks.shape}")
+            self._form = FeedbackForm.build(n, Gs=-self.Ks)
 
     # -- what the law is ---------------------------------------------------------------
     @property
@@ -171,7 +181,7 @@ class ModelBasedILC(LearningLaw):
         return self._pd_bandwidth
 
     def form(self) -> FeedbackForm:
-        """Gp = −Kp, Gd = −Kd on top of the memory."""
+        """Gp = −Kp, Gd = −Kd on top of the memory (or Gs = −K_s: u = u_k − K_s·S)."""
         return self._form
 
     @property
@@ -225,6 +235,16 @@ class ModelBasedILC(LearningLaw):
         if len(trial.t) != grid.steps + 1:
             raise ShapeError(f"the trial has {len(trial.t)} samples; the law was bound to {grid.steps + 1}")
         Gp, Gd = -self.Kp, -self.Kd
+        if self.Ks is not None:
+            if model.mode != "digital" or model.surface is None:
+                raise ParameterError(
+                    f"law {self.name!r} with surface_feedback linearises the digital loop only (and needs the "
+                    f"run's surface in its TrialModel); got mode {model.mode!r}"
+                )
+            # δS = δė + φ'(e)·δe: u = u_k − K_s·S has Gp_i = −K_s·diag(φ'(e_i)), Gd = −K_s (S0 does not move).
+            dphi = model.surface.at_step(grid.dt).dphi(trial.e)
+            Gp = -self.Ks[None, :, :] * dphi[:, None, :]
+            Gd = -self.Ks
         if model.mode == "digital":
             lin = linearise_digital(
                 robot, trial.q, trial.v, trial.u, Gp, Gd, grid.dt, model.substeps, saturated=self.saturated(memory, trial)
@@ -239,7 +259,10 @@ class ModelBasedILC(LearningLaw):
         The controller clips u to ±torque_limit; there δτ = 0, so the linearisation drops that input
         (:func:`~pdtilc_pin.linearise.linearise_digital`, ``saturated``).
         """
-        raw = memory - trial.e @ self.Kp.T - trial.edot @ self.Kd.T
+        if self.Ks is not None:
+            raw = memory - trial.s @ self.Ks.T
+        else:
+            raw = memory - trial.e @ self.Kp.T - trial.edot @ self.Kd.T
         return np.abs(raw - trial.u) > 1e-9 * np.maximum(1.0, np.abs(raw))
 
     def output(self, trial: Trial) -> np.ndarray:
@@ -277,6 +300,15 @@ class ModelBasedILC(LearningLaw):
         n = ctx.robot.nv
         # Without Kp/Kd or omega/zeta: the shared budget's PD (laws/budget.py), as every fair law.
         Kp, Kd = pd_gains(p, ctx)
+        surface_gain = None
+        if p.table.get("surface_feedback", 0):
+            if p.has("Kp") or p.has("omega") or p.has("zeta"):
+                raise ConfigError(f"{path}.surface_feedback replaces the PD: give it without Kp, Kd, omega, zeta")
+            from .budget import FeedbackBudget
+
+            surface_gain = FeedbackBudget.from_context(ctx).velocity_gain()
+            Kp, Kd = np.zeros((n, n)), surface_gain
+            ctx.notes.append(f"{cls.name} in-trial feedback: u = u_k − K_v·S (the budget's K_v on the surface)")
         bandwidth = velocity_rate(ctx, Kd)
         q_weight = p.gain("q_weight", n)
         kwargs: dict[str, Any] = {
@@ -287,6 +319,7 @@ class ModelBasedILC(LearningLaw):
             "bandwidth": bandwidth,
             "weight_from": p.number("weight_from", 0.0, lo_open=False),
             "q_filter": p.q_filter(),
+            "surface_gain": surface_gain,
         }
         return p, kwargs
 
@@ -295,6 +328,7 @@ class ModelBasedILC(LearningLaw):
         out: dict[str, object] = {k: getattr(self, k).tolist() for k in ("Kp", "Kd", "q_weight")}
         out["v_weight"] = None if self.v_weight is None else self.v_weight.tolist()
         out["weight_from"] = self.weight_from
+        out["surface_gain"] = None if self.Ks is None else self.Ks.tolist()
         return out
 
 
