@@ -1,19 +1,21 @@
 """Model-based ILC (gradient, norm-optimal): convergence in digital mode and the cost of one update.
 
-Convergence: digital mode (Tc = 1 ms, ZOH, 2 RK4 substeps), noise_q = noise_v = 1e-4, a plant with a
-payload of 20 % of the arm's moving mass at the end effector (the controller's model does not know it),
-the default config of each arm otherwise (default reference, random initial states per trial), a
-``--duration`` s trial with Ts = ``--ts``; the figure is the worst joint's mean |e| after Ts per trial.
-``--plants`` (:data:`PLANTS`): the payload plant, a plant with every link 20 % heavier, and the payload plant
-in MuJoCo with joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint ([plant] damping/friction
-exist for MuJoCo only), stepped by the Python controller.
+Convergence (the issue's goal): digital mode (Tc = 1 ms, ZOH, 2 RK4 substeps), noise_q = noise_v = 1e-4,
+the ``friction`` plant (default): a payload of 20 % of the arm's moving mass at the end effector, joint damping
+0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (the controller's model knows none of them), the default
+config of each arm otherwise (default reference, random initial states per trial unless
+``--initial-fractions``), a ``--duration`` s trial with Ts = ``--ts``; the figure is the worst joint's mean |e|
+after Ts per trial (of the measured error: the noise alone gives ≈ 0.8e-4 rad). ``--plants`` (:data:`PLANTS`)
+adds the payload plant, a plant with every link 20 % heavier and the MuJoCo plant. ``realisable`` runs in the
+same call for comparison. One line per run goes to stderr as it finishes (the progress display).
 
 Cost: one update of a ``--cost-duration`` s trial at 1 kHz on Panda, digital mode: the linearisation
-(8 ∂ABA per sample: RK4 × 2 substeps), the lifted form, the gradient step (adjoint + forward + power
-iterations) and the norm-optimal sweep, beside N × ∂ABA (the floor), all measured in this one run.
+(compiled kernel, 8 ∂ABA per sample: RK4 × 2 substeps), the lifted form, the gradient step (line search:
+adjoint + forward pass; and with 4 power iterations) and the norm-optimal sweep, beside N × ∂ABA (the floor),
+all measured in this one run.
 
-    PYTHONPATH=src python benchmarks/bench_model_based.py [--robots ur5 panda] [--trials 4] [--duration 3]
-        [--plants payload mass_scale mujoco] [--cost-duration 10] [--out benchmarks/model_based.json]
+    PYTHONPATH=src python benchmarks/bench_model_based.py [--robots ur5 panda] [--trials 5] [--duration 3]
+        [--plants friction] [--initial-fractions default 0] [--cost-duration 10] [--out benchmarks/model_based.json]
 """
 
 from __future__ import annotations
@@ -38,7 +40,16 @@ from pdtilc_pin.robot import load_robot
 from pdtilc_pin.sim import DigitalSettings, TrialSetup, run_trial
 from pdtilc_pin.surface import PredefinedTimeSurface
 
-LAWS = ("gradient", "norm_optimal", "norm_optimal:bandwidth=20", "arimoto")
+LAWS = (
+    "gradient",
+    "norm_optimal",
+    "norm_optimal:weight_from=1",
+    "gradient:surface_feedback=1",
+    "norm_optimal:surface_feedback=1",
+    "norm_optimal:omega=10",
+    "norm_optimal:omega=10,bandwidth=20",
+    "realisable",
+)
 """Law specs: a registered name, optionally ``:key=value,...`` (numbers) for its [law] table."""
 
 
@@ -55,9 +66,10 @@ def law_table(spec: str) -> dict[str, object]:
 PLANTS = ("friction", "payload", "mass_scale", "mujoco", "model")
 """``friction``: the issue's goal plant, a payload of 20 % of the arm's moving mass at the end effector, joint
 damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (smoothed over ``FRICTION_WIDTH``), on the Pinocchio
-plant (compiled kernel); ``payload``: a point mass of 20 % of the arm's moving mass at the end effector (Pinocchio plant);
-``mass_scale``: every link 20 % heavier (Pinocchio plant); ``mujoco``: the payload plant in MuJoCo with
-joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint (MuJoCo only, the Python controller);
+plant (compiled kernel); ``payload``: a point mass of 20 % of the arm's moving mass at the end effector
+(Pinocchio plant); ``mass_scale``: every link 20 % heavier (Pinocchio plant); ``mujoco``: the payload plant in
+MuJoCo with joint damping 0.5 N·m·s/rad and Coulomb friction 1 N·m per joint
+(MuJoCo's frictionloss, the Python controller);
 ``model``: the plant is the controller's model (for scale)."""
 
 
@@ -75,9 +87,11 @@ def plant_table(kind: str, mass: float) -> dict[str, object]:
     return table
 
 
-def convergence(robot_name: str, law: str, trials: int, duration: float, ts: float, plant_kind: str) -> dict:
+def convergence(
+    robot_name: str, law: str, trials: int, duration: float, ts: float, plant_kind: str, initial: float | None = None
+) -> dict:
     plant = plant_table(plant_kind, load_robot(robot_name).total_mass)
-    doc = {
+    doc: dict[str, Any] = {
         "robot": {"source": robot_name},
         "law": law_table(law),
         "surface": {"Ts": ts},
@@ -86,6 +100,8 @@ def convergence(robot_name: str, law: str, trials: int, duration: float, ts: flo
         "sensors": {"noise_q": 1e-4, "noise_v": 1e-4},
         "plant": plant,
     }
+    if initial is not None:
+        doc["initial_state"] = {"position_fraction": initial, "velocity_fraction": initial}
     config = parse_config(doc)
     t0 = time.perf_counter()
     _, result = run_experiment(config, progress=None)
@@ -95,6 +111,7 @@ def convergence(robot_name: str, law: str, trials: int, duration: float, ts: flo
         "robot": robot_name,
         "law": law,
         "plant": plant,
+        "initial_state_fraction": "config default (0.1)" if initial is None else initial,
         "trials": trials,
         "duration_s": duration,
         "Ts_s": ts,
@@ -184,8 +201,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--trials", type=int, default=4)
     ap.add_argument("--duration", type=float, default=3.0)
     ap.add_argument("--ts", type=float, default=2.0)
-    ap.add_argument("--plants", nargs="+", default=["payload", "mass_scale"], choices=PLANTS)
+    ap.add_argument("--plants", nargs="+", default=["friction"], choices=PLANTS)
     ap.add_argument("--cost-duration", type=float, default=10.0)
+    ap.add_argument(
+        "--initial-fractions",
+        nargs="+",
+        default=["default"],
+        help="[initial_state] position/velocity_fraction per run: 'default' (the config's random states) or a "
+        "number (0: every trial starts on the reference)",
+    )
     ap.add_argument("--skip-convergence", action="store_true")
     ap.add_argument("--skip-cost", action="store_true")
     ap.add_argument("--out", type=Path, default=Path(__file__).with_name("model_based.json"))
@@ -193,12 +217,14 @@ def main(argv: list[str] | None = None) -> int:
     out: dict[str, object] = {"command": "python benchmarks/bench_model_based.py " + " ".join(sys.argv[1:])}
     runs = []
     if not args.skip_convergence:
-        for plant in args.plants:
-            for robot in args.robots:
-                for law in args.laws:
-                    row = convergence(robot, law, args.trials, args.duration, args.ts, plant)
-                    print(json.dumps(row), flush=True)
-                    runs.append(row)
+        fractions = [None if f == "default" else float(f) for f in args.initial_fractions]
+        for initial in fractions:
+            for plant in args.plants:
+                for robot in args.robots:
+                    for law in args.laws:
+                        row = convergence(robot, law, args.trials, args.duration, args.ts, plant, initial)
+                        print(f"{robot} {law} {plant} x0 {initial}: {row['worst_mae_after_ts_rad']}", file=sys.stderr)
+                        runs.append(row)
     out["convergence"] = runs
     if not args.skip_cost:
         out["cost"] = cost(args.cost_duration)

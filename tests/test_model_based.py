@@ -348,8 +348,16 @@ def test_surface_feedback_and_saturation_in_the_digital_linearisation_match_fini
         assert abs(raw[1]) > limit[1]
         gp = -Ks * surface.dphi(x[:n] - qd[0])[None, :]
         lin = linearise_digital(
-            robot, np.array([x[:n]] * 2), np.array([x[n:]] * 2), np.array([tau] * 2), np.array([gp] * 2), -Ks, tc,
-            sub, saturated=np.array([raw != tau] * 2), engine=engine,
+            robot,
+            np.array([x[:n]] * 2),
+            np.array([x[n:]] * 2),
+            np.array([tau] * 2),
+            np.array([gp] * 2),
+            -Ks,
+            tc,
+            sub,
+            saturated=np.array([raw != tau] * 2),
+            engine=engine,
         )
         h, hu = 1e-7, 1e-4
         A = np.column_stack([(step(x + h * c, u) - step(x - h * c, u)) / (2 * h) for c in np.eye(2 * n)])

@@ -505,3 +505,15 @@ def torque_error(trial_index: int, t_fail: float) -> DivergenceError:
         trial=trial_index,
         time=float(t_fail),
     )
+
+
+def _register_linearisation() -> None:
+    """Hand this adapter to :mod:`pdtilc_pin.linearise` (below it in the layers), its compiled backend."""
+    import sys
+
+    from . import linearise
+
+    linearise.set_compiled_backend(sys.modules[__name__])
+
+
+_register_linearisation()

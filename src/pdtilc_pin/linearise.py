@@ -32,7 +32,8 @@ central differences of the simulated step to 1e-6 relative.
 
 Two implementations of the same algebra: the compiled kernel's (``_kernel/linearise.cpp``, through
 :func:`pdtilc_pin.kernel.linearise_digital` / :func:`~pdtilc_pin.kernel.linearise_ideal`), used by default
-(``engine = "auto"``), and this module's numpy reference (``engine = "python"``, or when the kernel is
+(``engine = "auto"``; the kernel module registers itself with :func:`set_compiled_backend`, since it sits
+above this module in the layers), and this module's numpy reference (``engine = "python"``, or when the kernel is
 missing); the test checks that they agree to 1e-10. :class:`LiftedSystem`'s forward and adjoint passes
 run in the kernel as well when it is there (:func:`pdtilc_pin.kernel.lifted_pass`).
 """
@@ -41,11 +42,11 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from . import kernel
 from .exceptions import LinearisationError, ParameterError, PdtilcError
 from .robot import Robot
 
@@ -56,10 +57,12 @@ __all__ = [
     "LinearisationError",
     "linearise_digital",
     "linearise_ideal",
+    "set_compiled_backend",
 ]
 
 LINEARISE_ENGINES = ("auto", "compiled", "python")
-"""``auto``: the compiled kernel when it is there, else numpy; ``compiled``: the kernel or an error; ``python``: numpy."""
+"""``auto``: the compiled kernel when it is there, else numpy; ``compiled``: the kernel or an error;
+``python``: the numpy reference."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -159,16 +162,35 @@ def _rk4_jacobians(
     return qn, vn, phi, [g1, g2, g3, g4]
 
 
-def _compiled(robot: Robot, engine: str) -> object | None:
-    """The kernel's Lineariser for ``engine`` (None: run numpy)."""
+_BACKEND: list[Any] = []
+"""The compiled backend: :mod:`pdtilc_pin.kernel` registers itself here when it is imported (it sits above
+this module in the layers, so this module never imports it); empty: numpy only."""
+
+
+def set_compiled_backend(backend: Any) -> None:
+    """Use ``backend`` (:mod:`pdtilc_pin.kernel`) for ``engine = "auto"`` / ``"compiled"``.
+
+    It provides ``lineariser``, ``linearise_digital``, ``linearise_ideal``, ``lifted_pass`` and ``kernel_status``.
+    """
+    _BACKEND[:] = [backend]
+
+
+def _kernel() -> Any | None:
+    return _BACKEND[0] if _BACKEND else None
+
+
+def _compiled(robot: Robot, engine: str) -> Any | None:
+    """(the backend, its Lineariser for ``robot``) for ``engine``, or None: run numpy."""
     if engine not in LINEARISE_ENGINES:
         raise ParameterError(f"linearisation engine must be one of {LINEARISE_ENGINES}, got {engine!r}")
+    backend = _kernel()
     if engine == "python":
         return None
-    lib = kernel.lineariser(robot.model)
+    lib = None if backend is None else backend.lineariser(robot.model)
     if lib is None and engine == "compiled":
-        raise ParameterError(f"engine='compiled' cannot linearise: {kernel.kernel_status()} (or the kernel is older)")
-    return lib
+        why = "the compiled kernel is not imported" if backend is None else backend.kernel_status()
+        raise ParameterError(f"engine='compiled' cannot linearise: {why} (or the kernel is older)")
+    return None if lib is None else (backend, lib)
 
 
 def _raise_bad(i: int) -> None:
@@ -221,9 +243,10 @@ def linearise_ideal(
     """
     n, N = robot.nv, len(q) - 1
     Gp, Gd = _pd(Gp, Gd, n)
-    lib = _compiled(robot, engine)
-    if lib is not None:
-        A, B, B1, bad = kernel.linearise_ideal(lib, q, v, memory, qd_half, vd_half, Gp, Gd, dt, disturbance_half)
+    compiled = _compiled(robot, engine)
+    if compiled is not None:
+        backend, lib = compiled
+        A, B, B1, bad = backend.linearise_ideal(lib, q, v, memory, qd_half, vd_half, Gp, Gd, dt, disturbance_half)
         _raise_bad(bad)
         return Linearisation(A, B, B1, float(dt))
     stage = _Stage(robot, Gp, Gd)
@@ -279,9 +302,10 @@ def linearise_digital(
             raise PdtilcError(f"per-sample Gp must be {(N + 1, n, n)}, got {rows_p.shape}")
         Gp = np.zeros((n, n))
     Gp, Gd = _pd(Gp, Gd, n)
-    lib = _compiled(robot, engine)
-    if lib is not None:
-        A, B, bad = kernel.linearise_digital(lib, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
+    compiled = _compiled(robot, engine)
+    if compiled is not None:
+        backend, lib = compiled
+        A, B, bad = backend.linearise_digital(lib, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
         _raise_bad(bad)
         lin = Linearisation(A, B, None, float(period))
     else:
@@ -409,13 +433,19 @@ class LiftedSystem:
 
     def forward(self, du: np.ndarray) -> np.ndarray:
         """δy = G·δu: (samples × n) → (samples × p) (in the kernel when it is there, else numpy)."""
-        out = kernel.lifted_pass("forward", self.A, self.B, du, self.outputs, self.offset, self.samples)
+        backend = _kernel()
+        out = None if backend is None else backend.lifted_pass("forward", self.A, self.B, du, *self._dims)
         return self.forward_numpy(du) if out is None else out
 
     def adjoint(self, lam: np.ndarray) -> np.ndarray:
         """Gᵀ·λ: (samples × p) → (samples × n) (in the kernel when it is there, else numpy)."""
-        out = kernel.lifted_pass("adjoint", self.A, self.B, lam, self.outputs, self.offset, self.samples)
+        backend = _kernel()
+        out = None if backend is None else backend.lifted_pass("adjoint", self.A, self.B, lam, *self._dims)
         return self.adjoint_numpy(lam) if out is None else out
+
+    @property
+    def _dims(self) -> tuple[int, int, int]:
+        return self.outputs, self.offset, self.samples
 
     def forward_numpy(self, du: np.ndarray) -> np.ndarray:
         """δy = G·δu: (samples × n) → (samples × p), the numpy reference."""

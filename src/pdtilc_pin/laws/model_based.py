@@ -1,35 +1,41 @@
 """Model-based ILC on the linearised trial: gradient (adjoint) ILC and norm-optimal ILC, matrix-free.
 
-Inside a trial both laws run a weak joint-space PD on top of the memory u_k::
+Inside a trial both laws run, by default, the shared feedback budget's joint-space PD (:mod:`.budget`,
+the same stiffness as every fair law) on top of the memory u_k::
 
-    u = u_k(t) − Kp·e − Kd·ė,      e = q − q_d        (Kp = ω²·D, Kd = 2ζω·D as for ``pd``, ω = 10 rad/s)
+    u = u_k(t) − Kp·e − Kd·ė,   e = q − q_d,   Kd = K_v = ω_b·D/scale,  Kp = (ω_b/2)²·D/scale,  ω_b = g/Tc
 
+(``omega``, ``zeta`` or ``Kp``, ``Kd`` override it, as for ``pd``), or with ``surface_feedback = 1`` the
+budget's K_v on the predefined-time surface, u = u_k − K_v·S, S = ė + φ(e) − S0·e^(−αt) (digital mode).
 Between trials they linearise the finished trial's sampled closed loop on the controller's model
-(:mod:`pdtilc_pin.linearise`: Pinocchio's ∂ABA, the PD feedback, the RK4 stages and the ZOH as the trial
-was simulated), which gives the lifted LTV map δy = G·δu from the memory on the samples to the output
-y = e (positions; with ``v_weight``, also ė) on the samples. With e_{k+1} ≈ e_k + G·(u_{k+1} − u_k):
+(:mod:`pdtilc_pin.linearise`: Pinocchio's ∂ABA, the feedback's own derivatives, the RK4 stages, the ZOH and
+the torque clipping as the trial was simulated), which gives the lifted LTV map δy = G·δu from the memory
+on the samples to the output y = e (positions; with ``v_weight``, also ė) on the samples. With
+e_{k+1} ≈ e_k + G·(u_{k+1} − u_k):
 
-- ``gradient``: u_{k+1} = u_k − β·T²·g, g = Gᵀ·Q·e_k (one backward adjoint pass), T = M̄ by default
-  (the joints made comparable), β = step/λ̂ with λ̂ ≤ ‖G·T‖²_Q from a few power iterations (forward and
-  adjoint passes). The model's new error is checked (one forward pass); when it would grow, β is the
-  exact line search step·gᵀd/‖G·d‖²_Q, d = T²·g. So on the model ‖e_{k+1}‖_Q < ‖e_k‖_Q, 0 < step < 2.
+- ``gradient``: u_{k+1} = u_k − β·T²·g, g = Gᵀ·Q·e_k (one backward adjoint pass), d = T²·g, β by default
+  the exact line search step·gᵀd/‖G·d‖²_Q (one forward pass); with ``power_iterations`` > 0,
+  β = step/λ̂, λ̂ ≤ ‖G·T‖²_Q, unless that would raise the model's error. Either way on the model
+  ‖e_{k+1}‖_Q < ‖e_k‖_Q for 0 < step < 2. Tuning rule: T = K_p (:func:`default_input_scale`).
 - ``norm_optimal``: u_{k+1} = argmin ‖e_{k+1}‖²_Q + ‖u_{k+1} − u_k‖²_R + ‖u_{k+1}‖²_S on the model,
   solved exactly by a backward Riccati sweep and a forward pass (O(N·n³),
   :meth:`~pdtilc_pin.linearise.LiftedSystem.norm_optimal`). On the model the cost of u_k itself
   bounds it, so ‖e_{k+1}‖²_Q ≤ ‖e_k‖²_Q + ‖u_k‖²_S (with S = 0: never worse than e_k).
 
-The sums run over the samples (the weights per sample, zero before ``weight_from``; the step dt cancels). Weights, with
-M̄ the mean of M(q) over the configurations the run visits and ω_r = 2π·``bandwidth``::
+The sums run over the samples (the weights per sample, zero before ``weight_from``, where the memory is
+also left unchanged; the step dt cancels). Weights, with M̄ the mean of M(q) over the configurations
+the run visits and ω_r = 2π·``bandwidth``::
 
     Q = q_weight (default I) [1/rad²],   Q_v = v_weight (default none) [s²/rad²],
-    R = r_weight (default (ω_r²·M̄)⁻², i.e. (M̄⁻¹)²/ω_r⁴) [1/(N·m)²],   S = s_weight (default none)
+    R = r_weight (default (K_p + ω_r²·M̄)⁻²) [1/(N·m)²],   S = s_weight (default none)
 
-With R = (ω_r²·M̄)⁻², a joint of inertia M̄ whose loop |G(ω)| ≈ 1/(M̄·ω²) above the PD's band contracts
-by R/(R + Q·|G|²) = 1/(1 + (ω_r/ω)⁴) per trial: fast below ω_r, not at all far above (noise). The
-default bandwidth is 5 Hz. Both laws use the model in the update only (``model_use = "update"``).
-
-The in-trial PD is a weak fixed one sized here (``omega``, ``zeta`` or ``Kp``, ``Kd``), below the shared
-feedback budget of :mod:`.budget`: the default R assumes the weak loop (see :meth:`ModelBasedILC._common`).
+Tuning rule for R (:func:`default_input_weight`, :func:`default_bandwidth`): K_p + ω²·M̄ is the envelope
+of the closed loop's dynamic stiffness 1/|G(ω)|, so the model's error at ω contracts per trial by
+ρ(ω) = 1/(1 + ((K_p + ω_r²·M̄)/(K_p + ω²·M̄))²); f_r defaults to the loop's own band ω_b/(2π) (at least
+5 Hz). Why K_p is in it: the previous rule R = (ω_r²·M̄)⁻² assumed |G| ≈ 1/(M̄·ω²), true above a weak PD's
+band; under the budget's stiff PD (ω_b = 300 rad/s at Tc = 1 ms) |G| ≈ 1/K_p up to ≈ ω_b/2, so at 5 Hz
+ρ ≈ 1/(1 + (ω_r²·M̄/K_p)²) ≈ 1: almost nothing was learned (measured ≈ 15 % a trial). Both laws use the
+model in the update only (``model_use = "update"``).
 """
 
 from __future__ import annotations
@@ -56,7 +62,7 @@ from .base import (
     TrialModel,
     gain_matrix,
 )
-from .pd import DEFAULT_OMEGA, DEFAULT_ZETA, pd_gains, velocity_rate
+from .pd import pd_gains, velocity_rate
 
 if TYPE_CHECKING:
     from ..trial import Trial
@@ -125,10 +131,11 @@ def default_bandwidth(feedback_rate: float | None) -> float:
 
 
 class ModelBasedILC(LearningLaw):
-    """What both model-based laws share: the weak PD inside the trial, the linearisation between trials.
+    """What both model-based laws share: the in-trial feedback, the linearisation between trials.
 
     Args:
         Kp, Kd: the in-trial PD [N·m/rad], [N·m·s/rad] (positive semi-definite / definite).
+        surface_gain: K_s [N·m·s/rad]: the feedback is u = u_k − K_s·S instead of the PD (digital mode), or None.
         q_weight: Q on the position error (n×n, positive definite) [1/rad²].
         v_weight: Q_v on the velocity error (positive semi-definite) [s²/rad²], or None (positions only).
         bandwidth: the PD's ω [rad/s] when derived (reported as :attr:`feedback_bandwidth`), else None.
@@ -246,9 +253,9 @@ class ModelBasedILC(LearningLaw):
             Gp = -self.Ks[None, :, :] * dphi[:, None, :]
             Gd = -self.Ks
         if model.mode == "digital":
-            lin = linearise_digital(
-                robot, trial.q, trial.v, trial.u, Gp, Gd, grid.dt, model.substeps, saturated=self.saturated(memory, trial)
-            )
+            clipped = self.saturated(memory, trial)
+            sub = model.substeps
+            lin = linearise_digital(robot, trial.q, trial.v, trial.u, Gp, Gd, grid.dt, sub, saturated=clipped)
         else:
             lin = linearise_ideal(robot, trial.q, trial.v, memory, model.qd, model.vd, Gp, Gd, grid.dt)
         return LiftedSystem.of(lin, velocities=self.v_weight is not None)
@@ -340,8 +347,9 @@ class GradientILC(ModelBasedILC):
             error decreases for every value in (0, 2)).
         others: as :class:`ModelBasedILC`.
 
-    Config (``[law] type = "gradient"``): ``step`` (default 1), ``q_weight``, ``v_weight``, ``Kp``, ``Kd``
-    (or ``omega``, ``zeta``), ``q_filter``, ``q_order``.
+    Config (``[law] type = "gradient"``): ``step`` (default 1), ``power_iterations`` (default 0: the line
+    search), ``input_scale`` (default K_p), ``q_weight``, ``v_weight``, ``weight_from``, ``Kp``, ``Kd`` (or
+    ``omega``, ``zeta``; default the shared budget's PD), ``surface_feedback``, ``q_filter``, ``q_order``.
 
     """
 
@@ -458,8 +466,9 @@ class NormOptimalILC(ModelBasedILC):
         r_weight: R (n×n, positive definite) [1/(N·m)²]; s_weight: S (positive semi-definite) or None.
         others: as :class:`ModelBasedILC`.
 
-    Config (``[law] type = "norm_optimal"``): ``r_weight`` (or ``bandwidth`` [Hz], default 5:
-    R = (ω_r²·M̄)⁻²), ``s_weight``, ``q_weight``, ``v_weight``, ``Kp``, ``Kd`` (or ``omega``, ``zeta``),
+    Config (``[law] type = "norm_optimal"``): ``r_weight`` (or ``bandwidth`` [Hz], default the loop's
+    ω_b/(2π), at least 5: R = (K_p + ω_r²·M̄)⁻²), ``s_weight``, ``q_weight``, ``v_weight``, ``weight_from``,
+    ``Kp``, ``Kd`` (or ``omega``, ``zeta``; default the shared budget's PD), ``surface_feedback``,
     ``q_filter``, ``q_order``.
 
     """
