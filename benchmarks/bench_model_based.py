@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -175,6 +176,7 @@ def cost(duration: float) -> dict:
     nx = system.A.shape[1]
     return {
         "robot": "panda",
+        "load_average_1min": round(os.getloadavg()[0], 2),
         "duration_s": duration,
         "samples": N + 1,
         "mode": "digital (Tc = 1 ms, 2 substeps)",

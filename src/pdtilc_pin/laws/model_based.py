@@ -77,7 +77,7 @@ DEFAULT_POWER_ITERATIONS = 0
 """Power iterations of GᵀQG per update for the gradient law's step β = step/λ̂; 0 (default): the exact line search.
 
 Measured on UR5 with the budget's PD (digital, 1 kHz): λ̂ ≈ 10 against a static gain G·T ≈ 1 (a loop resonance),
-so β = 1/λ̂ cut the error by only ≈ 10 % a trial where the line search cut it by ≈ 68 % (benchmarks/model_based.json)."""
+so β = 1/λ̂ cut the error by only ≈ 10 % a trial where the line search cut it by ≈ 68 % (one trial, on the model)."""
 SEMIDEFINITE = ParamSpec("gain", doc="positive semi-definite")
 FEEDBACK_SPECS = {"Kp": GAIN, "Kd": GAIN, "omega": POSITIVE, "zeta": POSITIVE}
 WEIGHT_SPECS = {
