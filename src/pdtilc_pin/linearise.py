@@ -28,22 +28,41 @@ x_3 = x + h/2·k_2, x_4 = x + h·k_3 the chain rule gives, with F_j = ∂f/∂x 
 (δu_j the stage's input). Cost: 4 (ideal) or 4·substeps (digital) ∂ABA per sample, memory
 O(N·n²). The stage states are replayed from the trial's recorded samples, with the disturbance the
 caller gives (a law does not know d(t): zero). ``tests/test_model_based.py`` checks A, B against
-central differences of the simulated step to 1e-6 relative. This is the numpy reference; a compiled
-version (the kernel) is later work.
+central differences of the simulated step to 1e-6 relative.
+
+Two implementations of the same algebra: the compiled kernel's (``_kernel/linearise.cpp``, through
+:func:`pdtilc_pin.kernel.linearise_digital` / :func:`~pdtilc_pin.kernel.linearise_ideal`), used by default
+(``engine = "auto"``; the kernel module registers itself with :func:`set_compiled_backend`, since it sits
+above this module in the layers), and this module's numpy reference (``engine = "python"``, or when the kernel is
+missing); the test checks that they agree to 1e-10. :class:`LiftedSystem`'s forward and adjoint passes
+run in the kernel as well when it is there (:func:`pdtilc_pin.kernel.lifted_pass`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import LinearisationError, PdtilcError
+from .exceptions import LinearisationError, ParameterError, PdtilcError
 from .robot import Robot
 
-__all__ = ["LiftedSystem", "Linearisation", "LinearisationError", "linearise_digital", "linearise_ideal"]
+__all__ = [
+    "LINEARISE_ENGINES",
+    "LiftedSystem",
+    "Linearisation",
+    "LinearisationError",
+    "linearise_digital",
+    "linearise_ideal",
+    "set_compiled_backend",
+]
+
+LINEARISE_ENGINES = ("auto", "compiled", "python")
+"""``auto``: the compiled kernel when it is there, else numpy; ``compiled``: the kernel or an error;
+``python``: the numpy reference."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,17 +162,52 @@ def _rk4_jacobians(
     return qn, vn, phi, [g1, g2, g3, g4]
 
 
-def _check(*arrays: np.ndarray) -> None:
-    bad = np.zeros(len(arrays[0]), dtype=bool)
-    for arr in arrays:
-        bad |= ~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1)
-    if np.any(bad):
-        i = int(np.argmax(bad))
+_BACKEND: list[Any] = []
+"""The compiled backend: :mod:`pdtilc_pin.kernel` registers itself here when it is imported (it sits above
+this module in the layers, so this module never imports it); empty: numpy only."""
+
+
+def set_compiled_backend(backend: Any) -> None:
+    """Use ``backend`` (:mod:`pdtilc_pin.kernel`) for ``engine = "auto"`` / ``"compiled"``.
+
+    It provides ``lineariser``, ``linearise_digital``, ``linearise_ideal``, ``lifted_pass`` and ``kernel_status``.
+    """
+    _BACKEND[:] = [backend]
+
+
+def _kernel() -> Any | None:
+    return _BACKEND[0] if _BACKEND else None
+
+
+def _compiled(robot: Robot, engine: str) -> Any | None:
+    """(the backend, its Lineariser for ``robot``) for ``engine``, or None: run numpy."""
+    if engine not in LINEARISE_ENGINES:
+        raise ParameterError(f"linearisation engine must be one of {LINEARISE_ENGINES}, got {engine!r}")
+    backend = _kernel()
+    if engine == "python":
+        return None
+    lib = None if backend is None else backend.lineariser(robot.model)
+    if lib is None and engine == "compiled":
+        why = "the compiled kernel is not imported" if backend is None else backend.kernel_status()
+        raise ParameterError(f"engine='compiled' cannot linearise: {why} (or the kernel is older)")
+    return None if lib is None else (backend, lib)
+
+
+def _raise_bad(i: int) -> None:
+    if i >= 0:
         raise LinearisationError(
             f"the linearisation turned non-finite at sample {i} (step {i} → {i + 1}); the trial's states or "
             "torques there are not finite or M(q) is singular",
             sample=i,
         )
+
+
+def _check(*arrays: np.ndarray) -> None:
+    bad = np.zeros(len(arrays[0]), dtype=bool)
+    for arr in arrays:
+        bad |= ~np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1)
+    if np.any(bad):
+        _raise_bad(int(np.argmax(bad)))
 
 
 def _pd(Gp: np.ndarray, Gd: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -174,14 +228,27 @@ def linearise_ideal(
     Gd: np.ndarray,
     dt: float,
     disturbance_half: np.ndarray | None = None,
+    *,
+    engine: str = "auto",
 ) -> Linearisation:
     """The ideal mode's step (RK4 at ``dt``, memory interpolated) along samples q, v (N+1 × n).
 
     ``qd_half``, ``vd_half``: the reference on the half-step grid (2N + 1 rows); ``memory``: u_i
-    (N+1 × n) [N·m]; feedback τ = u + Gp·(q − q_d) + Gd·(q̇ − q̇_d) (+ d on the half grid).
+    (N+1 × n) [N·m]; feedback τ = u + Gp·(q − q_d) + Gd·(q̇ − q̇_d) (+ d on the half grid);
+    ``engine``: :data:`LINEARISE_ENGINES`.
+
+    Raises:
+        LinearisationError: A_i or B_i turned non-finite (naming the sample).
+
     """
     n, N = robot.nv, len(q) - 1
     Gp, Gd = _pd(Gp, Gd, n)
+    compiled = _compiled(robot, engine)
+    if compiled is not None:
+        backend, lib = compiled
+        A, B, B1, bad = backend.linearise_ideal(lib, q, v, memory, qd_half, vd_half, Gp, Gd, dt, disturbance_half)
+        _raise_bad(bad)
+        return Linearisation(A, B, B1, float(dt))
     stage = _Stage(robot, Gp, Gd)
     d = np.zeros((2 * N + 1, n)) if disturbance_half is None else np.asarray(disturbance_half, dtype=float)
     memory = np.asarray(memory, dtype=float)
@@ -210,14 +277,80 @@ def linearise_digital(
     period: float,
     substeps: int,
     disturbance_stages: np.ndarray | None = None,
+    *,
+    saturated: np.ndarray | None = None,
+    engine: str = "auto",
 ) -> Linearisation:
     """The digital mode's period (ZOH τ_i, ``substeps`` RK4 steps) along the sampled q, v (N+1 × n).
 
     ``torque``: the held τ_i [N·m] (the trial's applied u); the feedback on the sampled state enters A
-    as B·[Gp, Gd]. ``disturbance_stages``: d at the plant's stage times (2·N·substeps + 1 rows), or None.
+    as B·[Gp, Gd]. ``disturbance_stages``: d at the plant's stage times (2·N·substeps + 1 rows), or None;
+    ``saturated``: (N+1 × n) bool, True where the command was clipped to the torque limit: there
+    δτ_ij = 0, so B_i's column j and its feedback path B_i[:, j]·[Gp, Gd]_j leave (as the trial ran);
+    ``engine``: :data:`LINEARISE_ENGINES`. ``Gp`` may also be per sample, (N+1) × n × n (a feedback on
+    the surface S = ė + φ(e) − w: Gp_i = −K_s·diag(φ'(e_i))), then A_i = Φ_i + B_i·[Gp_i, Gd].
+
+    Raises:
+        LinearisationError: A_i or B_i turned non-finite (naming the sample).
+
     """
     n, N = robot.nv, len(q) - 1
+    per_sample = np.ndim(Gp) == 3
+    if per_sample:
+        rows_p = np.asarray(Gp, dtype=float)
+        if rows_p.shape != (N + 1, n, n):
+            raise PdtilcError(f"per-sample Gp must be {(N + 1, n, n)}, got {rows_p.shape}")
+        Gp = np.zeros((n, n))
     Gp, Gd = _pd(Gp, Gd, n)
+    compiled = _compiled(robot, engine)
+    if compiled is not None:
+        backend, lib = compiled
+        A, B, bad = backend.linearise_digital(lib, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
+        _raise_bad(bad)
+        lin = Linearisation(A, B, None, float(period))
+    else:
+        lin = _digital_numpy(robot, q, v, torque, Gp, Gd, period, substeps, disturbance_stages)
+    G = np.broadcast_to(np.concatenate([Gp, Gd], axis=1), (N, n, 2 * n)).copy()
+    if per_sample:
+        G[:, :, :n] = rows_p[:-1]
+        A = lin.A.copy()
+        A[:, :, :n] += lin.B @ rows_p[:-1]
+        lin = Linearisation(A, lin.B, None, lin.step)
+        _check(lin.A)
+    return _clip(lin, saturated, G)
+
+
+def _clip(lin: Linearisation, saturated: np.ndarray | None, G: np.ndarray) -> Linearisation:
+    """Remove the saturated inputs: A_i −= B_i[:, j]·G_i[j] and B_i[:, j] = 0 where ``saturated[i, j]``.
+
+    ``G``: the feedback [Gp_i, Gd] per step (N × n × 2n).
+    """
+    if saturated is None:
+        return lin
+    mask = np.asarray(saturated, dtype=bool)[: lin.steps]
+    if not np.any(mask):
+        return lin
+    A, B = lin.A.copy(), lin.B.copy()
+    rows = np.flatnonzero(mask.any(axis=1))
+    Bs = B[rows] * mask[rows][:, None, :]  # the columns that leave
+    A[rows] -= Bs @ G[rows]
+    B[rows] -= Bs
+    return Linearisation(A, B, None, lin.step)
+
+
+def _digital_numpy(
+    robot: Robot,
+    q: np.ndarray,
+    v: np.ndarray,
+    torque: np.ndarray,
+    Gp: np.ndarray,
+    Gd: np.ndarray,
+    period: float,
+    substeps: int,
+    disturbance_stages: np.ndarray | None,
+) -> Linearisation:
+    """The numpy reference of :func:`linearise_digital` (without saturation)."""
+    n, N = robot.nv, len(q) - 1
     stage = _Stage(robot, Gp * 0.0, Gd * 0.0)  # inside the period τ is held: no feedback at the stages
     sub, h = int(substeps), period / substeps
     d = np.zeros((2 * N * sub + 1, n)) if disturbance_stages is None else np.asarray(disturbance_stages, dtype=float)
@@ -280,6 +413,14 @@ class LiftedSystem:
         B[1:, 2 * n :] = np.eye(n)
         return cls(A, B, p, 1, N + 1)
 
+    def frozen(self, mask: np.ndarray) -> LiftedSystem:
+        """The same system with the inputs at the samples where ``mask`` (samples,) is True removed (B̃_j = 0).
+
+        Those inputs then move nothing: the gradient there is 0 and the norm-optimal Δu there is 0 (S = 0).
+        """
+        keep = ~np.asarray(mask, dtype=bool)[: self.steps]
+        return LiftedSystem(self.A, self.B * keep[:, None, None], self.outputs, self.offset, self.samples)
+
     @property
     def steps(self) -> int:
         """J, the steps of the standard form."""
@@ -291,7 +432,23 @@ class LiftedSystem:
         return int(self.B.shape[2])
 
     def forward(self, du: np.ndarray) -> np.ndarray:
-        """δy = G·δu: (samples × n) → (samples × p)."""
+        """δy = G·δu: (samples × n) → (samples × p) (in the kernel when it is there, else numpy)."""
+        backend = _kernel()
+        out = None if backend is None else backend.lifted_pass("forward", self.A, self.B, du, *self._dims)
+        return self.forward_numpy(du) if out is None else out
+
+    def adjoint(self, lam: np.ndarray) -> np.ndarray:
+        """Gᵀ·λ: (samples × p) → (samples × n) (in the kernel when it is there, else numpy)."""
+        backend = _kernel()
+        out = None if backend is None else backend.lifted_pass("adjoint", self.A, self.B, lam, *self._dims)
+        return self.adjoint_numpy(lam) if out is None else out
+
+    @property
+    def _dims(self) -> tuple[int, int, int]:
+        return self.outputs, self.offset, self.samples
+
+    def forward_numpy(self, du: np.ndarray) -> np.ndarray:
+        """δy = G·δu: (samples × n) → (samples × p), the numpy reference."""
         y = np.zeros((self.samples, self.outputs))
         xi = np.zeros(self.A.shape[1])
         p, off = self.outputs, self.offset
@@ -300,8 +457,8 @@ class LiftedSystem:
             y[j + 1 - off] = xi[:p]
         return y
 
-    def adjoint(self, lam: np.ndarray) -> np.ndarray:
-        """Gᵀ·λ: (samples × p) → (samples × n), one backward pass μ_j = Ãᵀ_j·μ_{j+1} + Cᵀ·λ_{s(j)}."""
+    def adjoint_numpy(self, lam: np.ndarray) -> np.ndarray:
+        """Gᵀ·λ: (samples × p) → (samples × n), one backward pass μ_j = Ãᵀ_j·μ_{j+1} + Cᵀ·λ_{s(j)} (numpy)."""
         g = np.zeros((self.samples, self.n))
         mu = np.zeros(self.A.shape[1])
         p, off = self.outputs, self.offset

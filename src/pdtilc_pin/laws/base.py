@@ -287,6 +287,7 @@ class TrialModel:
         substeps: RK4 steps per period of the digital mode's model (the simulation's own number; a real
             robot's controller uses the default 2).
         sensor_delay, actuator_delay: the digital mode's delays [samples, periods].
+        surface: the run's predefined-time surface (for a law whose in-trial feedback acts on S), or None.
 
     """
 
@@ -298,6 +299,7 @@ class TrialModel:
     substeps: int = 2
     sensor_delay: int = 0
     actuator_delay: int = 0
+    surface: Any = None
 
     def __post_init__(self) -> None:
         if self.mode not in TRIAL_MODES:
@@ -306,8 +308,10 @@ class TrialModel:
             raise ParameterError(f"substeps must be an integer >= 1, got {self.substeps!r}")
         rows = (2 * self.grid.steps + 1, self.robot.nv)
         if np.shape(self.qd) != rows or np.shape(self.vd) != rows:
-            raise ShapeError(f"the reference of a TrialModel must be {rows} on the half-step grid, got "
-                             f"{np.shape(self.qd)} and {np.shape(self.vd)}")
+            raise ShapeError(
+                f"the reference of a TrialModel must be {rows} on the half-step grid, got "
+                f"{np.shape(self.qd)} and {np.shape(self.vd)}"
+            )
 
 
 class LearningLaw(ABC):
@@ -581,4 +585,3 @@ def model_rate_contraction(
         model_mass, plant_mass = model_mass + Ka, plant_mass + Ka
     nu = generalised_eigenvalues(model_mass, plant_mass)
     return np.max(np.abs(1.0 - gamma * nu), axis=-1)
-
