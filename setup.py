@@ -55,10 +55,20 @@ def _kernel_extension(prefix: Path) -> Extension:
 
     return Extension(
         "pdtilc_pin._trial_kernel",
-        # Two units: engine.cpp over Pinocchio (calling the library's own instantiations of the
-        # algorithms, so none is compiled here), bindings.cpp over pybind11.
-        sources=["src/pdtilc_pin/_kernel/engine.cpp", "src/pdtilc_pin/_kernel/bindings.cpp"],
-        depends=["src/pdtilc_pin/_kernel/engine.hpp", "src/pdtilc_pin/_kernel/surface.hpp"],
+        # Three units: engine.cpp (the trial loops) and step.cpp (the controller's step) over
+        # Pinocchio (calling the library's own instantiations of the algorithms, so none is
+        # compiled here; loop.hpp holds what both share), bindings.cpp over pybind11.
+        sources=[
+            "src/pdtilc_pin/_kernel/engine.cpp",
+            "src/pdtilc_pin/_kernel/step.cpp",
+            "src/pdtilc_pin/_kernel/bindings.cpp",
+        ],
+        depends=[
+            "src/pdtilc_pin/_kernel/engine.hpp",
+            "src/pdtilc_pin/_kernel/loop.hpp",
+            "src/pdtilc_pin/_kernel/step.hpp",
+            "src/pdtilc_pin/_kernel/surface.hpp",
+        ],
         include_dirs=[pybind11.get_include(), str(prefix / "include"), str(prefix / "include" / "eigen3")],
         library_dirs=[str(prefix / "lib")],
         libraries=["pinocchio_default"],

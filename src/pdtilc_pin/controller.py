@@ -37,21 +37,31 @@ import math
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from . import storage
+from . import kernel, storage
 from ._validation import as_measured_vector, as_real
-from .exceptions import DivergenceError, ParameterError, ResultFormatError, ShapeError
-from .laws import LearningLaw, Signals
+from .exceptions import DivergenceError, KernelUnavailableError, ParameterError, ResultFormatError, ShapeError
+from .laws import LAWS, LearningLaw, Signals
 from .laws.base import TrialModel, eigenvalues_minv_times
+from .laws.position import POSITION_LAWS, ReferenceUpdateILC
 from .references import sample_reference
 from .robot import Robot
 from .surface import PredefinedTimeSurface
 from .trial import SIGNALS, TimeGrid, Trial
 
-__all__ = ["ACCELERATION_ESTIMATES", "DEFAULT_CUTOFF_HZ", "DEFAULT_HOLD_DAMPING", "INTERFACES", "Controller"]
+__all__ = [
+    "ACCELERATION_ESTIMATES",
+    "DEFAULT_CUTOFF_HZ",
+    "DEFAULT_HOLD_DAMPING",
+    "ENGINES",
+    "INTERFACES",
+    "Controller",
+    "compiled_step_laws",
+]
 
 ACCELERATION_ESTIMATES = ("difference", "filtered")
 """How the controller estimates q̈ from measured q̇: backward difference, or its first-order low-pass."""
@@ -62,6 +72,8 @@ INTERFACES = ("torque", "position")
 """What a controller commands: a joint torque [N·m], or a joint position q_cmd [rad] to the robot's own servo."""
 DEFAULT_HOLD_DAMPING = 5.0
 """Default joint damping D [N·m·s/rad] of the hold torque u = ĝ(q) − D·q̇ after an aborted trial."""
+ENGINES = ("auto", "compiled", "python")
+"""Who computes :meth:`Controller.step`: the C++ kernel, Python, or the kernel where it can (``auto``)."""
 
 
 class Controller:
@@ -86,6 +98,11 @@ class Controller:
             (None: overruns are only counted, in :attr:`overruns` and :attr:`step_times`).
         hold_damping: D [N·m·s/rad] (a number or n numbers) of the hold torque.
         clock: the monotonic clock [s] of the watchdog (a test may pass a fake one).
+        engine: ``"compiled"`` (the step in the C++ kernel: the same computation, no allocation but the
+            returned array, the GIL released; the law must be one :func:`compiled_step_laws` lists),
+            ``"python"``, or ``"auto"`` (compiled when the kernel is loaded and runs the law, else
+            Python). With the default clock the compiled step times itself (CLOCK_MONOTONIC, the
+            clock of time.perf_counter); with another ``clock`` the watchdog reads that one in Python.
 
     Attributes:
         memory: m_k on the control grid (samples × n) [N·m, or rad for a position law];
@@ -120,8 +137,11 @@ class Controller:
         max_overruns: int | None = None,
         hold_damping: object = DEFAULT_HOLD_DAMPING,
         clock: Callable[[], float] = time.perf_counter,
+        engine: str = "auto",
     ) -> None:
         n = robot.nv
+        if engine not in ENGINES:
+            raise ParameterError(f"engine must be one of {ENGINES}, got {engine!r}")
         if law.n != n:
             raise ShapeError(f"the learning law is sized for {law.n} joints; robot {robot.name!r} has {n}")
         if acceleration not in ACCELERATION_ESTIMATES:
@@ -172,6 +192,12 @@ class Controller:
         self.holding = ""
         self._u_prev: np.ndarray | None = None
         self._q_hold: np.ndarray | None = None
+        self._s0 = np.zeros(n)
+        self._lib: Any = None
+        self._mass_logged = True
+        self._stepper = self._compiled_step(engine)
+        self.engine = "python" if self._stepper is None else "compiled"
+        self._native_clock = clock is time.perf_counter
         if getattr(law, "q_filter", None) is not None:
             import scipy.signal  # noqa: F401  # imported here, not in the first end_trial (0.4 s measured)
 
@@ -198,7 +224,8 @@ class Controller:
         t = 0); None: the first step is not rate limited.
         """
         self._log = {name: np.zeros((self.samples, self.n)) for name in SIGNALS}
-        self._log["mass"] = np.zeros((self.samples, self.n, self.n))
+        if self._stepper is None or self._mass_logged:
+            self._log["mass"] = np.zeros((self.samples, self.n, self.n))
         self._i = 0
         self._s0 = np.zeros(self.n)
         self._v_prev = np.zeros(self.n)
@@ -210,6 +237,21 @@ class Controller:
         self._u_prev = (
             None if previous_command is None else as_measured_vector(previous_command, self.n, "previous_command")
         )
+        if self._stepper is not None:
+            self.memory = np.ascontiguousarray(self.memory, dtype=float)
+            kernel.start_step(
+                self._lib,
+                self._stepper,
+                self.law,
+                self.surface,
+                position=self.interface == "position",
+                inputs=(self._qd, self._vd, self._ad, self._decay, self.memory),
+                log=self._log,
+                signals=SIGNALS,
+                step_times=self.step_times,
+                s0=self._s0,
+                previous=self._u_prev,
+            )
 
     def step(self, t: float, q_measured: object, v_measured: object) -> np.ndarray:
         """The command to hold over [t, t + Tc) from the measured q [rad], q̇ [rad/s] at t = i·Tc.
@@ -224,16 +266,32 @@ class Controller:
             DivergenceError: the command turned non-finite.
 
         """
+        stepper = self._stepper
+        if stepper is not None and self._native_clock and not self.holding:
+            u = stepper.step(t, q_measured, v_measured)  # the compiled step, timed in C++
+            return u if u is not None else self._compiled_event(t, q_measured, v_measured)
         start = self.clock()
         if self.holding:
             return self._hold(q_measured, v_measured)
+        if stepper is not None:
+            u, i = self._compiled_call(t, q_measured, v_measured), stepper.index - 1
+        else:
+            u, i = self._python_step(t, q_measured, v_measured), self._i - 1
+        elapsed = self.clock() - start
+        self.step_times[i] = elapsed
+        if elapsed > self.deadline:
+            return self._overran(elapsed, t, q_measured, v_measured, u)
+        return u
+
+    def _python_step(self, t: float, q_measured: object, v_measured: object) -> np.ndarray:
+        """The step in Python (the module docstring); the command, a new array."""
         if self._log is None:
             raise ParameterError("call start_trial() before step()")
         i = self._i
         if i >= self.samples:
-            raise ParameterError(f"the trial has {self.samples} samples (t = 0..{self.grid.duration:g} s); it is over")
+            raise ParameterError(self._over_message())
         if not abs(as_real(t, "t [s]") - i * self.period) <= 1e-6 * self.period:
-            raise ParameterError(f"step {i} is at t = {i * self.period:.9g} s (i·Tc), got t = {t!r}")
+            raise ParameterError(self._time_message(i, t))
         q = as_measured_vector(q_measured, self.n, "q_measured [rad]")
         v = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
         sf = self.surface
@@ -255,30 +313,121 @@ class Controller:
         sig = Signals(t, q, v, self._qd[i], self._vd[i], self._ad[i], e, ed, s, r, m, h)
         u = np.asarray(self.law.feedback(self.memory[i], sig), dtype=float) + self._K @ a
         if not np.all(np.isfinite(u)):
-            what = "torque" if self.interface == "torque" else "commanded position"
-            raise DivergenceError(
-                f"trial {self.trials + 1}: the controller's {what} turned non-finite at t = {t:.6g} s",
-                trial=self.trials + 1,
-                time=float(t),
-            )
+            raise self._nonfinite(t)
         u = self._limited(u)
         log = self._log
-        for name, value in zip(("q", "v", "qdd", "u", "e", "edot", "s", "sdot"), (q, v, a, u, e, ed, s, r + a)):
+        for name, value in zip(SIGNALS, (q, v, a, u, e, ed, s, r + a)):
             log[name][i] = value
         log["mass"][i] = m
         self._i = i + 1
         self._u_prev = u
-        elapsed = self.clock() - start
-        self.step_times[i] = elapsed
-        if elapsed > self.deadline:
-            self.overruns += 1
-            if self.max_overruns is not None and self.overruns > self.max_overruns:
-                self.abort_trial(
-                    f"{self.overruns} steps overran the deadline {self.deadline:g} s (max_overruns = "
-                    f"{self.max_overruns}); the last at t = {t:.6g} s took {elapsed:.3g} s"
-                )
-                return self._hold(q, v)
         return u.copy()
+
+    def _overran(self, elapsed: float, t: float, q_measured: object, v_measured: object, u: np.ndarray) -> np.ndarray:
+        """The watchdog after a step past its deadline: count it; past ``max_overruns`` abort and hold."""
+        self.overruns += 1
+        if self.max_overruns is not None and self.overruns > self.max_overruns:
+            self.abort_trial(
+                f"{self.overruns} steps overran the deadline {self.deadline:g} s (max_overruns = "
+                f"{self.max_overruns}); the last at t = {float(t):.6g} s took {elapsed:.3g} s"
+            )
+            return self._hold(q_measured, v_measured)
+        return u
+
+    # -- the compiled step --------------------------------------------------------------
+    def _compiled_step(self, engine: str) -> Any:
+        """The kernel's step object for this controller, or None for the Python step (``engine``)."""
+        if engine == "python":
+            return None
+        lib = kernel.load_kernel() if kernel.kernel_status() == "compiled" else None
+        why = ""
+        if not kernel.has_step(lib):
+            why = kernel.kernel_status() if lib is None else "the compiled kernel predates the controller's step (rebuild it)"
+        elif not kernel.supports_model(self.robot.model):
+            why = f"robot {self.robot.name!r} has a joint type the compiled kernel does not know"
+        elif not _compiled_law(self.law, self.interface):
+            law_name = self.law.name or type(self.law).__name__
+            if engine == "compiled":
+                raise ParameterError(
+                    f"engine='compiled' cannot run law {law_name!r} (its in-trial feedback is not the generic "
+                    f"feedback form); the compiled step runs: {', '.join(compiled_step_laws())}; use engine='python' "
+                    "or 'auto'"
+                )
+            return None
+        if why:
+            if engine == "compiled":
+                raise KernelUnavailableError(f"engine='compiled' needs the compiled kernel's step: {why}")
+            return None
+        self._lib = lib
+        R = self.law.rho_matrix()
+        self._mass_logged = R is not None
+        return kernel.build_step(
+            lib,
+            self.robot.model,
+            samples=self.samples,
+            dt=self.period,
+            beta=self._beta,
+            deadline=self.deadline,
+            filtered=self.acceleration == "filtered",
+            position=self.interface == "position",
+            mass=self._mass_logged,
+            timed=self.clock is time.perf_counter,
+            torque_limit=self.torque_limit,
+            rate_limit=self.torque_rate_limit,
+            hold_damping=self.hold_damping,
+        )
+
+    def _compiled_call(self, t: object, q_measured: object, v_measured: object, *, retry: bool = False) -> np.ndarray:
+        """One compiled step; the arguments converted and the errors raised as the Python step does.
+
+        ``retry``: the step was just called with these arguments and returned None (its status is read first).
+        """
+        stepper = self._stepper
+        u = None if retry else stepper.step(t, q_measured, v_measured)
+        while u is None:
+            status = kernel.STEP_STATUS.get(stepper.status)
+            if status == "overrun":  # taken and logged (only when the kernel times the step)
+                return stepper.last()
+            if status == "not started":
+                raise ParameterError("call start_trial() before step()")
+            if status == "over":
+                raise ParameterError(self._over_message())
+            if status == "time type":
+                t = as_real(t, "t [s]")
+            elif status == "time":
+                raise ParameterError(self._time_message(stepper.index, t))
+            elif status == "input":
+                q_measured = as_measured_vector(q_measured, self.n, "q_measured [rad]")
+                v_measured = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
+            elif status == "non-finite":
+                raise self._nonfinite(float(t))
+            else:  # pragma: no cover - a status this version does not know
+                raise ParameterError(f"the compiled step returned status {stepper.status}")
+            u = stepper.step(t, q_measured, v_measured)
+        return u
+
+    def _compiled_event(self, t: object, q_measured: object, v_measured: object) -> np.ndarray:
+        """A compiled step (timed in C++) that returned no command: convert, raise, or run the watchdog."""
+        stepper = self._stepper
+        if kernel.STEP_STATUS.get(stepper.status) != "overrun":  # not taken: convert the input or raise
+            u = self._compiled_call(t, q_measured, v_measured, retry=True)
+            if kernel.STEP_STATUS.get(stepper.status) != "overrun":
+                return u
+        return self._overran(stepper.elapsed, float(t), q_measured, v_measured, stepper.last())  # type: ignore[arg-type]
+
+    def _over_message(self) -> str:
+        return f"the trial has {self.samples} samples (t = 0..{self.grid.duration:g} s); it is over"
+
+    def _time_message(self, i: int, t: object) -> str:
+        return f"step {i} is at t = {i * self.period:.9g} s (i·Tc), got t = {t!r}"
+
+    def _nonfinite(self, t: float) -> DivergenceError:
+        what = "torque" if self.interface == "torque" else "commanded position"
+        return DivergenceError(
+            f"trial {self.trials + 1}: the controller's {what} turned non-finite at t = {t:.6g} s",
+            trial=self.trials + 1,
+            time=float(t),
+        )
 
     def _limited(self, u: np.ndarray) -> np.ndarray:
         """sat(u) within ±torque_limit and within torque_rate_limit·Tc of the previous command."""
@@ -291,6 +440,13 @@ class Controller:
 
     def _hold(self, q_measured: object, v_measured: object) -> np.ndarray:
         """The hold command (see the class docstring)."""
+        if self._stepper is not None:
+            u = self._stepper.hold(q_measured, v_measured)
+            if u is None:  # not n contiguous float64: converted (or refused) as in Python
+                q = as_measured_vector(q_measured, self.n, "q_measured [rad]")
+                v = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
+                u = self._stepper.hold(q, v)
+            return u
         q = as_measured_vector(q_measured, self.n, "q_measured [rad]")
         v = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
         if self.interface == "position":
@@ -306,16 +462,21 @@ class Controller:
         """Drop the trial in progress and hold the robot (see the class docstring); the memory is unchanged."""
         self._log = None
         self.holding = reason or "aborted by the caller"
+        if self._stepper is not None:
+            self._stepper.stop()
 
     def finish_trial(self) -> Trial:
         """The trial as the controller saw it (measured signals, applied command), without learning."""
         if self.holding:
             raise ParameterError(f"the trial was aborted ({self.holding}); start a new one")
-        if self._log is None or self._i != self.samples:
-            done = 0 if self._log is None else self._i
+        taken = self._i if self._stepper is None else self._stepper.index
+        if self._log is None or taken != self.samples:
+            done = 0 if self._log is None else taken
             raise ParameterError(f"the trial is not finished: {done} of {self.samples} steps were taken")
         log, self._log = self._log, None
-        rho = _rho_along(self.law, log.pop("mass"))
+        if self._stepper is not None:
+            self._stepper.stop()
+        rho = _rho_along(self.law, log.pop("mass", None))
         x0 = np.concatenate([log["q"][0], log["v"][0]])
         return Trial(t=self.grid.times, rho=rho, x0=x0, s0=self._s0.copy(), **log)
 
@@ -367,7 +528,7 @@ class Controller:
             storage.fault_point("controller-save")
             fh.write(data[len(data) // 2 :])
 
-        return storage.atomic_write(path, write)  # type: ignore[arg-type]
+        return storage.atomic_write(path, write)
 
     def restore(self, path: str | Path) -> None:
         """Load a memory saved by :meth:`save` by a controller for the same arm, reference, surface, law, grid.
@@ -464,3 +625,24 @@ def _rho_along(law: LearningLaw, mass: np.ndarray | None, mu: np.ndarray | None 
         assert mass is not None  # the numpy engine returns the stacked M(q_i)
         mu = eigenvalues_minv_times(mass, R)
     return np.asarray(law.contraction(mu), dtype=float)
+
+
+def _compiled_law(law: LearningLaw, interface: str) -> bool:
+    """True when the compiled step computes this law's in-trial command.
+
+    A torque law whose feedback is its generic :class:`~pdtilc_pin.laws.FeedbackForm` (the one the
+    compiled trial engine runs), or the position law q_cmd = q_d + m (:class:`ReferenceUpdateILC`).
+    """
+    cls = type(law)
+    if interface == "position":
+        return isinstance(law, ReferenceUpdateILC) and cls.feedback is ReferenceUpdateILC.feedback
+    return cls.feedback is LearningLaw.feedback and law.form() is not None
+
+
+def compiled_step_laws() -> tuple[str, ...]:
+    """The registered laws (:data:`~pdtilc_pin.laws.LAWS`, the position laws) the compiled step runs."""
+    torque = [
+        name for name, cls in LAWS.items() if cls.feedback is LearningLaw.feedback and cls.form is not LearningLaw.form
+    ]
+    position = [name for name, cls in POSITION_LAWS.items() if cls.feedback is ReferenceUpdateILC.feedback]
+    return (*torque, *position)

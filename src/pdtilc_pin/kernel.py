@@ -26,22 +26,27 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from .exceptions import DivergenceError, KernelUnavailableError, PdtilcWarning, ShapeError
 
-if TYPE_CHECKING:
-    from .laws import LearningLaw
-    from .surface import PredefinedTimeSurface
+# The laws and the surface are duck-typed here (``law.form()``, ``law.rho_root()``, the surface's
+# constants): this module sits below them in the layers, so that a law's update and the controller
+# call the kernel too.
 
 __all__ = [
     "API",
     "STATUS",
+    "STEP_STATUS",
     "KernelRun",
     "build_kernel",
+    "build_step",
+    "inverse_dynamics_rows",
+    "mass_times_rows",
+    "start_step",
     "divergence_error",
     "kernel_form",
     "kernel_status",
@@ -211,19 +216,15 @@ class KernelRun:
     calls: dict[str, float]
 
 
-def kernel_form(lib: Any, law: LearningLaw) -> Any:
+def kernel_form(lib: Any, law: Any) -> Any:
     """The law's :class:`~pdtilc_pin.laws.FeedbackForm` as a kernel ``Form``, with L = R^(−1/2) when ρ needs μ."""
-    from .laws.base import inverse_sqrt
-
     form = law.form()
     if form is None:
         raise ValueError(f"the law {type(law).__qualname__} has no generic feedback form")
-    R = law.rho_matrix()
-    root = inverse_sqrt(R) if R is not None and law.rho_uses_mass else None
-    return lib.Form(**form.matrices(), model=form.model, rho_root=root)
+    return lib.Form(**form.matrices(), model=form.model, rho_root=law.rho_root())
 
 
-def kernel_surface(lib: Any, surface: PredefinedTimeSurface) -> Any:
+def kernel_surface(lib: Any, surface: Any) -> Any:
     """The surface's constants as a kernel ``Surface`` (ε = None counts as 0, as in ``phi_dphi``)."""
     eps = 0.0 if surface.eps is None else float(surface.eps)
     return lib.Surface(surface.c, surface.a, surface.b, surface.lam, surface.alpha, eps)
@@ -232,8 +233,8 @@ def kernel_surface(lib: Any, surface: PredefinedTimeSurface) -> Any:
 def run_ideal(
     lib: Any,
     model: pin.Model,
-    law: LearningLaw,
-    surface: PredefinedTimeSurface,
+    law: Any,
+    surface: Any,
     *,
     qd: np.ndarray,
     vd: np.ndarray,
@@ -336,7 +337,7 @@ def run_digital(
     return KernelRun(_with_mu(controller.law, out), dict(calls))
 
 
-def _with_mu(law: LearningLaw, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _with_mu(law: Any, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """``mu`` as :class:`KernelRun` documents it: NaN columns where ρ does not depend on μ."""
     out = dict(arrays)
     R = law.rho_matrix()
@@ -410,4 +411,141 @@ def torque_error(trial_index: int, t_fail: float) -> DivergenceError:
         f"trial {trial_index}: the controller's torque turned non-finite at t = {t_fail:.6g} s",
         trial=trial_index,
         time=float(t_fail),
+    )
+
+
+# -- the controller's step (controller.py, engine="compiled") ------------------------------------
+
+STEP_STATUS = {
+    1: "not started",
+    2: "over",
+    3: "time type",
+    4: "time",
+    5: "input",
+    6: "non-finite",
+    7: "overrun",
+}
+"""The compiled step's statuses (``Step.status`` after a step that returned None; _kernel/step.hpp StepStatus)."""
+
+
+def has_step(lib: Any) -> bool:
+    """True when the loaded kernel has the controller's step (a kernel built before it has not)."""
+    return lib is not None and hasattr(lib, "Step") and hasattr(lib, "rows_call")
+
+
+def build_step(
+    lib: Any,
+    model: pin.Model,
+    *,
+    samples: int,
+    dt: float,
+    beta: float,
+    deadline: float,
+    filtered: bool,
+    position: bool,
+    mass: bool,
+    timed: bool,
+    torque_limit: np.ndarray,
+    rate_limit: np.ndarray,
+    hold_damping: np.ndarray,
+) -> Any:
+    """The kernel's ``Step`` for a controller (built once; :func:`start_step` binds each trial).
+
+    Its ``step(t, q, v)`` returns the command (a new array) or None with ``status`` one of
+    :data:`STEP_STATUS` (``time type`` / ``input``: t is not a float, q or q̇ not n contiguous
+    float64; the caller converts and calls again); ``hold(q, v)`` the hold command (None: convert
+    the input); ``last()`` the last command; ``index`` the steps taken; ``elapsed`` the last
+    step's own time [s] (``timed``: measured on CLOCK_MONOTONIC, time.perf_counter's clock).
+    """
+    a = model_arrays(model)
+    a.pop("njoints")
+    return lib.Step(
+        **a,
+        samples=samples,
+        dt=dt,
+        beta=beta,
+        deadline=deadline,
+        filtered=filtered,
+        position=position,
+        mass=mass,
+        timed=timed,
+        torque_limit=np.ascontiguousarray(torque_limit, dtype=float),
+        rate_limit=np.ascontiguousarray(rate_limit, dtype=float),
+        hold_damping=np.ascontiguousarray(hold_damping, dtype=float),
+    )
+
+
+def start_step(
+    lib: Any,
+    step: Any,
+    law: Any,
+    surface: Any,
+    *,
+    position: bool,
+    inputs: tuple[np.ndarray, ...],
+    log: dict[str, np.ndarray],
+    signals: tuple[str, ...],
+    step_times: np.ndarray,
+    s0: np.ndarray,
+    previous: np.ndarray | None,
+) -> None:
+    """Bind one trial: the law's form (zeros on the position interface: q_cmd = q_d + m), the surface,
+    ``inputs`` = (qd, vd, ad, decay, memory) and the arrays the step writes in place: ``log`` (the
+    ``signals``, in the kernel's order q v qdd u e edot s sdot, and ``mass`` when the step logs M),
+    ``step_times``, ``s0``; ``previous``: the torque held at t = 0 (None: no rate limit at t = 0).
+    """
+    if position:
+        zero = np.zeros((len(s0), len(s0)))
+        form = lib.Form(Gs=zero, Gr=zero, Gp=zero, Gd=zero, K=zero, Cp=zero, Cd=zero, model=False)
+    else:
+        form = kernel_form(lib, law)
+    step.start(
+        form,
+        kernel_surface(lib, surface),
+        *(np.ascontiguousarray(x, dtype=float) for x in inputs),
+        rows=[log[name] for name in signals],
+        mass=log.get("mass"),
+        step_times=step_times,
+        s0=s0,
+        previous=previous,
+    )
+
+
+# -- between trials: the laws' model terms at every sample -------------------------------------
+
+
+def _rows(model: pin.Model, q: np.ndarray, x: np.ndarray, a: np.ndarray | None) -> np.ndarray | None:
+    """The kernel's ``rows_call`` (None when the kernel or the model's joints are not available)."""
+    module, _ = _load()
+    if not has_step(module) or not supports_model(model):
+        return None
+    arrays = model_arrays(model)
+    arrays.pop("njoints")
+    args = [np.ascontiguousarray(y, dtype=float) for y in (q, x)]
+    return np.asarray(
+        module.rows_call(**arrays, q=args[0], x=args[1], a=None if a is None else np.ascontiguousarray(a, dtype=float))
+    )
+
+
+def mass_times_rows(model: pin.Model, q: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """M(q_i)·x_i for every row (rows × n) [N·m]: one kernel call, or Pinocchio row by row without the kernel."""
+    out = _rows(model, q, x, None)
+    if out is not None:
+        return out
+    data = model.createData()
+    out = np.empty_like(np.asarray(x, dtype=float))
+    for i, (qi, xi) in enumerate(zip(q, x)):
+        m = pin.crba(model, data, qi)
+        out[i] = (np.triu(m) + np.triu(m, 1).T) @ xi
+    return out
+
+
+def inverse_dynamics_rows(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """RNEA(q_i, q̇_i, q̈_i) for every row (rows × n) [N·m]: one kernel call, or Pinocchio row by row without it."""
+    out = _rows(model, q, v, a)
+    if out is not None:
+        return out
+    data = model.createData()
+    return np.array([pin.rnea(model, data, qi, vi, ai) for qi, vi, ai in zip(q, v, a)], dtype=float).reshape(
+        np.shape(a)
     )

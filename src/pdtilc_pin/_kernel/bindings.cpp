@@ -8,11 +8,14 @@
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
+#include <algorithm>
+#include <cmath>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "engine.hpp"
+#include "step.hpp"
 
 namespace py = pybind11;
 using pdtilc::Engine;
@@ -228,6 +231,196 @@ double bare_calls(Engine& e, const Array& q, const Array& v, long reps) {
   return e.bare_calls(qp, vp, reps);
 }
 
+
+// ---- The controller's step (step.hpp): controller.py's engine="compiled", through kernel.py ----------
+// A Step is built once per Controller; start() binds one trial's Python-owned arrays (kept alive here,
+// written in place: the logs the Python step would fill); step() takes a float t and two contiguous
+// float64 vectors without copying them, releases the GIL for the computation and returns a new command
+// array, or None with `status` saying why (a t or a vector of another type: the adapter converts it and
+// calls again; see pdtilc::StepStatus).
+
+struct StepObject {
+  pdtilc::Stepper stepper;
+  py::ssize_t n;
+  double dt;
+  int status = 0;
+  py::list keep;  // the bound trial's arrays
+
+  StepObject(const pdtilc::ModelSpec& spec, const pdtilc::StepConfig& cfg)
+      : stepper(spec, cfg), n(stepper.nv()), dt(cfg.dt) {}
+
+  // The data of a C-contiguous float64 vector of n entries, or null (no conversion, no copy).
+  const double* vector_of(py::handle h) const {
+    if (!py::array_t<double, py::array::c_style>::check_(h)) return nullptr;
+    const auto a = py::reinterpret_borrow<py::array>(h);
+    if (a.ndim() != 1 || a.shape(0) != n) return nullptr;
+    return static_cast<const double*>(a.data());
+  }
+
+  double* rows_of(const py::handle& h, std::vector<py::ssize_t> shape, const char* name) {
+    if (!py::array_t<double, py::array::c_style>::check_(h))
+      throw std::invalid_argument(std::string("kernel argument ") + name + " must be a C-contiguous float64 array");
+    auto a = py::reinterpret_borrow<py::array_t<double, py::array::c_style>>(h);
+    checked(a, shape, name);
+    keep.append(a);
+    return a.mutable_data();
+  }
+
+  const double* input_of(const Array& a, std::vector<py::ssize_t> shape, const char* name) {
+    keep.append(a);
+    return checked(a, shape, name);
+  }
+
+  void start(const Form& f, const Surface& sf, const Array& qd, const Array& vd, const Array& ad, const Array& decay,
+             const Array& memory, const py::list& rows, const py::object& mass, const py::handle& step_times,
+             const py::handle& s0, const py::object& previous) {
+    if (f.n != n) throw std::invalid_argument("kernel argument form has another number of joints than the model");
+    if (rows.size() != 8) throw std::invalid_argument("kernel argument rows must be the 8 logs of trial.SIGNALS");
+    keep = py::list();
+    const py::ssize_t samples = qd.ndim() == 2 ? qd.shape(0) : 0;
+    pdtilc::StepTrial tr;
+    tr.qd = input_of(qd, {samples, n}, "qd");
+    tr.vd = input_of(vd, {samples, n}, "vd");
+    tr.ad = input_of(ad, {samples, n}, "ad");
+    tr.decay = input_of(decay, {samples}, "decay");
+    tr.memory = input_of(memory, {samples, n}, "memory");
+    static const char* const names[] = {"q", "v", "qdd", "u", "e", "edot", "s", "sdot"};
+    for (int k = 0; k < 8; ++k) tr.rows[k] = rows_of(rows[k], {samples, n}, names[k]);
+    if (!mass.is_none()) tr.mass = rows_of(mass, {samples, n, n}, "mass");
+    tr.step_times = rows_of(step_times, {samples}, "step_times");
+    tr.s0 = rows_of(s0, {n}, "s0");
+    std::vector<double> prev;
+    if (!previous.is_none()) {
+      const Array p = previous.cast<Array>();
+      const double* d = checked(p, {n}, "previous");
+      prev.assign(d, d + n);
+      tr.previous = prev.data();
+    }
+    stepper.start(f, sf, tr);
+  }
+
+  py::object step(const py::handle& t, const py::handle& q, const py::handle& v) {
+    if ((status = stepper.ready())) return py::none();
+    if (!PyFloat_Check(t.ptr())) {
+      status = pdtilc::STEP_TIME_TYPE;
+      return py::none();
+    }
+    const double tv = PyFloat_AS_DOUBLE(t.ptr());
+    if (!(std::abs(tv - static_cast<double>(stepper.index()) * dt) <= 1e-6 * dt)) {
+      status = pdtilc::STEP_TIME;
+      return py::none();
+    }
+    const double* qp = vector_of(q);
+    const double* vp = vector_of(v);
+    if (qp == nullptr || vp == nullptr) {
+      status = pdtilc::STEP_INPUT;
+      return py::none();
+    }
+    Array out(n);
+    double* o = out.mutable_data();
+    {
+      py::gil_scoped_release release;
+      status = stepper.step(tv, qp, vp, o);
+    }
+    if (status != pdtilc::STEP_OK) return py::none();
+    return std::move(out);
+  }
+
+  py::object hold(const py::handle& q, const py::handle& v) {
+    const double* qp = vector_of(q);
+    const double* vp = vector_of(v);
+    if (qp == nullptr || vp == nullptr) {
+      status = pdtilc::STEP_INPUT;
+      return py::none();
+    }
+    status = pdtilc::STEP_OK;
+    Array out(n);
+    double* o = out.mutable_data();
+    {
+      py::gil_scoped_release release;
+      stepper.hold(qp, vp, o);
+    }
+    return std::move(out);
+  }
+
+  Array last() const {
+    Array out(n);
+    std::copy(stepper.last(), stepper.last() + n, out.mutable_data());
+    return out;
+  }
+};
+
+std::unique_ptr<StepObject> make_step(const IntArray& parents, const IntArray& types, const Array& axes,
+                                      const Array& placements, const Array& inertias, const Array& gravity,
+                                      int samples, double dt, double beta, double deadline, bool filtered,
+                                      bool position, bool mass, bool timed, const Array& torque_limit,
+                                      const Array& rate_limit, const Array& hold_damping) {
+  if (samples < 1 || !(dt > 0.0)) throw std::invalid_argument("kernel arguments samples must be >= 1 and dt > 0");
+  pdtilc::StepConfig c;
+  c.samples = samples;
+  c.dt = dt;
+  c.beta = beta;
+  c.deadline = deadline;
+  c.filtered = filtered;
+  c.position = position;
+  c.mass = mass;
+  c.timed = timed;
+  const auto vec = [](const Array& a, const char* name) {
+    if (a.ndim() != 1) throw std::invalid_argument(std::string("kernel argument ") + name + " must have shape (n,)");
+    return Vec(Eigen::Map<const Vec>(a.data(), a.shape(0)));
+  };
+  c.torque_limit = vec(torque_limit, "torque_limit");
+  c.rate_limit = vec(rate_limit, "rate_limit");
+  c.hold_damping = vec(hold_damping, "hold_damping");
+  return std::make_unique<StepObject>(spec_of(parents, types, axes, placements, inertias, gravity), c);
+}
+
+// Between trials: M(q_i)·x_i or RNEA(q_i, q̇_i, q̈_i) for every row (the laws' updates, through kernel.py).
+Array rows_call(const IntArray& parents, const IntArray& types, const Array& axes, const Array& placements,
+                const Array& inertias, const Array& gravity, const Array& q, const Array& x, const py::object& a) {
+  const pdtilc::ModelSpec spec = spec_of(parents, types, axes, placements, inertias, gravity);
+  if (q.ndim() != 2) throw std::invalid_argument("kernel argument q must have shape (rows, n)");
+  const py::ssize_t rows = q.shape(0), n = q.shape(1);
+  const double* qp = checked(q, {rows, n}, "q");
+  const double* xp = checked(x, {rows, n}, "x");
+  Array acc;
+  const double* ap = nullptr;
+  if (!a.is_none()) {
+    acc = a.cast<Array>();
+    ap = checked(acc, {rows, n}, "a");
+  }
+  Array out({rows, n});
+  double* o = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    if (ap == nullptr) pdtilc::mass_times(spec, rows, qp, xp, o);
+    else pdtilc::inverse_dynamics(spec, rows, qp, xp, ap, o);
+  }
+  return out;
+}
+
+void bind_step(py::module_& m) {
+  m.def("rows_call", &rows_call, py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
+        py::arg("inertias"), py::arg("gravity"), py::arg("q"), py::arg("x"), py::arg("a") = py::none(),
+        "a = None: M(q_i)·x_i per row; else RNEA(q_i, x_i, a_i) (x the velocities) per row");
+  py::class_<StepObject>(m, "Step", "The controller's step (controller.py engine='compiled'), built once per Controller")
+      .def(py::init(&make_step), py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
+           py::arg("inertias"), py::arg("gravity"), py::arg("samples"), py::arg("dt"), py::arg("beta"),
+           py::arg("deadline"), py::arg("filtered"), py::arg("position"), py::arg("mass"), py::arg("timed"),
+           py::arg("torque_limit"), py::arg("rate_limit"), py::arg("hold_damping"))
+      .def("start", &StepObject::start, py::arg("form"), py::arg("surface"), py::arg("qd"), py::arg("vd"),
+           py::arg("ad"), py::arg("decay"), py::arg("memory"), py::arg("rows"), py::arg("mass"),
+           py::arg("step_times"), py::arg("s0"), py::arg("previous"))
+      .def("stop", [](StepObject& s) { s.stepper.stop(); })
+      .def("step", &StepObject::step, py::arg("t"), py::arg("q"), py::arg("v"))
+      .def("hold", &StepObject::hold, py::arg("q"), py::arg("v"))
+      .def("last", &StepObject::last)
+      .def_readonly("status", &StepObject::status)
+      .def_property_readonly("index", [](const StepObject& s) { return s.stepper.index(); })
+      .def_property_readonly("elapsed", [](const StepObject& s) { return s.stepper.elapsed(); });
+}
+// ---- end of the controller's step ----------------------------------------------------------------
+
 }  // namespace
 
 PYBIND11_MODULE(_trial_kernel, m) {
@@ -259,4 +452,5 @@ PYBIND11_MODULE(_trial_kernel, m) {
            py::arg("noise_q"), py::arg("noise_v"), py::arg("x0"), py::arg("dt"), py::arg("bound"))
       .def("time_terms", &time_terms, py::arg("q"), py::arg("v"), py::arg("reps"), py::arg("repeats") = 5)
       .def("bare_calls", &bare_calls, py::arg("q"), py::arg("v"), py::arg("reps"));
+  bind_step(m);  // the controller's step (its block above)
 }

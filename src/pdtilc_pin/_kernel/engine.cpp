@@ -34,118 +34,13 @@
 #include <stdexcept>
 
 #include "engine.hpp"
+#include "loop.hpp"
 
 namespace pdtilc {
 
 namespace {
 
-using pinocchio::Data;
-using pinocchio::Inertia;
-using pinocchio::Model;
-using pinocchio::SE3;
-using CRef = Eigen::Ref<const Vec>;
 using Clock = std::chrono::steady_clock;
-
-// Joint type codes shared with kernel.py.
-enum JointCode { RX = 0, RY = 1, RZ = 2, RU = 3, PX = 4, PY = 5, PZ = 6, PU = 7 };
-
-// The library's instantiations (no template of Pinocchio's algorithms is compiled here).
-// ABA in the world convention: the same q̈ as the local one (to 1e-14, pin.aba's default, which the
-// numpy engine calls) and measured 1–15 % faster on the shipped arms (time_terms: aba, aba_world).
-const Vec& call_aba(const Model& m, Data& d, const CRef& q, const CRef& v, const CRef& tau) {
-  return pinocchio::aba(m, d, q, v, tau, pinocchio::Convention::WORLD);
-}
-const Vec& call_rnea(const Model& m, Data& d, const CRef& q, const CRef& v, const CRef& a) {
-  return pinocchio::rnea(m, d, q, v, a);
-}
-const Vec& call_nle(const Model& m, Data& d, const CRef& q, const CRef& v) {
-  return pinocchio::nonLinearEffects(m, d, q, v);
-}
-// M(q), both triangles (crba fills the upper one).
-const Mat& call_crba(const Model& m, Data& d, const CRef& q) {
-  pinocchio::crba(m, d, q);
-  d.M.triangularView<Eigen::StrictlyLower>() = d.M.transpose();
-  return d.M;
-}
-
-Model build_model(const ModelSpec& s) {
-  Model model;
-  for (long i = 1; i < s.njoints; ++i) {
-    const double* pl = s.placements + 12 * i;
-    Eigen::Matrix3d R;
-    R << pl[0], pl[1], pl[2], pl[3], pl[4], pl[5], pl[6], pl[7], pl[8];
-    const SE3 placement(R, Eigen::Vector3d(pl[9], pl[10], pl[11]));
-    const Eigen::Vector3d axis(s.axes[3 * i], s.axes[3 * i + 1], s.axes[3 * i + 2]);
-    const std::string name = "j" + std::to_string(i);
-    const auto parent = static_cast<pinocchio::JointIndex>(s.parents[i]);
-    pinocchio::JointModel joint;
-    switch (s.types[i]) {
-      case RX: joint = pinocchio::JointModelRX(); break;
-      case RY: joint = pinocchio::JointModelRY(); break;
-      case RZ: joint = pinocchio::JointModelRZ(); break;
-      case RU: joint = pinocchio::JointModelRevoluteUnaligned(axis); break;
-      case PX: joint = pinocchio::JointModelPX(); break;
-      case PY: joint = pinocchio::JointModelPY(); break;
-      case PZ: joint = pinocchio::JointModelPZ(); break;
-      case PU: joint = pinocchio::JointModelPrismaticUnaligned(axis); break;
-      default: throw std::invalid_argument("unknown joint type code " + std::to_string(s.types[i]));
-    }
-    const pinocchio::JointIndex id = model.addJoint(parent, joint, placement, name);
-    const double* in = s.inertias + 10 * i;
-    Eigen::Matrix3d I;
-    I << in[4], in[5], in[7], in[5], in[6], in[8], in[7], in[8], in[9];
-    // Set, not append: the inertia is copied bit for bit from the Python model.
-    model.inertias[id] = Inertia(in[0], Eigen::Vector3d(in[1], in[2], in[3]), I);
-  }
-  model.gravity.linear(Eigen::Vector3d(s.gravity[0], s.gravity[1], s.gravity[2]));
-  return model;
-}
-
-// The per-evaluation vectors of the law (sized once per trial: no allocation in the loop).
-struct Work {
-  Vec e, ed, s, rest, u0, aref, rhs, qdd, sym_diag;
-  Mat sym;
-  Eigen::SelfAdjointEigenSolver<Mat> eig;
-  Eigen::PartialPivLU<Mat> lu;
-  explicit Work(int n)
-      : e(Vec::Zero(n)), ed(Vec::Zero(n)), s(Vec::Zero(n)), rest(Vec::Zero(n)), u0(Vec::Zero(n)),
-        aref(Vec::Zero(n)), rhs(Vec::Zero(n)), qdd(Vec::Zero(n)), sym_diag(Vec::Zero(n)), sym(n, n), eig(n), lu(n) {}
-};
-
-// e, ė, and, when `with_surface`, S and R at one instant (reference row qd, vd, ad; decay = exp(−α·t)).
-inline void signals(const Surface& sf, bool with_surface, const double* qd, const double* vd, const double* ad,
-                    double decay, const Vec& s0, const Vec& q, const Vec& v, Work& w) {
-  const Eigen::Index n = q.size();
-  for (Eigen::Index i = 0; i < n; ++i) {
-    w.e[i] = q[i] - qd[i];
-    w.ed[i] = v[i] - vd[i];
-  }
-  if (!with_surface) return;
-  for (Eigen::Index i = 0; i < n; ++i) {
-    double phi, dphi;
-    sf.phi(w.e[i], phi, dphi);
-    const double wi = s0[i] * decay;
-    w.s[i] = w.ed[i] + phi - wi;
-    w.rest[i] = -ad[i] + dphi * w.ed[i] + sf.alpha * wi;
-  }
-}
-
-// u0 = m + Gs·S + Gr·R + Gp·e + Gd·ė [+ RNEA(q, q̇, q̈_d + Cp·e + Cd·ė)] (laws/base.py FeedbackForm.evaluate).
-inline void feedback(const Form& f, const double* memory, const double* ad, const Model& model, Data& data,
-                     const Vec& q, const Vec& v, Work& w, Result& calls) {
-  w.u0 = Eigen::Map<const Vec>(memory, f.n);
-  f.Gs.add(w.u0, w.s);
-  f.Gr.add(w.u0, w.rest);
-  f.Gp.add(w.u0, w.e);
-  f.Gd.add(w.u0, w.ed);
-  if (f.model) {
-    w.aref = Eigen::Map<const Vec>(ad, f.n);
-    f.Cp.add(w.aref, w.e);
-    f.Cd.add(w.aref, w.ed);
-    w.u0 += call_rnea(model, data, q, v, w.aref);
-    ++calls.rnea;
-  }
-}
 
 inline void eigen_mu(const Form& f, const Model& model, Data& data, const Vec& q, double* mu, Work& w,
                      Result& calls);

@@ -424,6 +424,10 @@ class LearningLaw(ABC):
         """
         return None
 
+    def rho_root(self) -> np.ndarray | None:
+        """L = R^(−1/2) when ρ is a function of μ = eig(M⁻¹·R) (μ = 1/eig(L·M·L), as the kernel forms it), else None."""
+        R = self.rho_matrix()
+        return inverse_sqrt(R) if R is not None and self.rho_uses_mass else None
     def contraction(self, mu: np.ndarray) -> np.ndarray:
         """The contraction factor from the eigenvalues μ of M⁻¹·R (last axis: the n eigenvalues)."""
         raise NotImplementedError(f"{type(self).__name__} sets rho_matrix() and must implement contraction()")

@@ -113,6 +113,7 @@ class DigitalSettings:
             acceleration=self.acceleration,
             cutoff=self.cutoff,
             torque_limit=self.torque_limit,
+            engine="python",  # the numpy engine's step (the compiled engine runs its own loop in the kernel)
         )
 
     def to_dict(self) -> dict[str, object]:
