@@ -476,7 +476,8 @@ class Controller:
         log, self._log = self._log, None
         if self._stepper is not None:
             self._stepper.stop()
-        rho = _rho_along(self.law, log.pop("mass", None))
+        # The compiled step logs M(q_i) only for a law with a ρ (R); without one ρ is NaN.
+        rho = _rho_along(self.law, log.pop("mass")) if "mass" in log else np.full(self.samples, np.nan)
         x0 = np.concatenate([log["q"][0], log["v"][0]])
         return Trial(t=self.grid.times, rho=rho, x0=x0, s0=self._s0.copy(), **log)
 
