@@ -88,7 +88,7 @@ def _compare_trials(py: Controller, cc: Controller, seed: int, trials: int = 2, 
         assert cc.overruns >= 0 and np.all(np.isfinite(cc.step_times))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _pristine(name: str, robot: p.Robot) -> LearningLaw:
     """The registry's law with its default (derived) gains, built once per arm: deriving them takes seconds."""
     ref = _reference(robot.nv)
@@ -170,8 +170,15 @@ def test_the_compiled_watchdog_counts_overruns_then_aborts_and_holds(two_link):
 def test_a_fake_clock_drives_the_compiled_watchdog_too(two_link):
     ticks = iter(np.arange(0.0, 100.0, 0.0015))  # every step takes 1.5 ms by this clock: all overrun
     ctrl = Controller(
-        two_link, _reference(2), _surface(), _registry_law("paper", two_link)(), period=TC, duration=DURATION,
-        max_overruns=1, clock=lambda: float(next(ticks)), engine="compiled",
+        two_link,
+        _reference(2),
+        _surface(),
+        _registry_law("paper", two_link)(),
+        period=TC,
+        duration=DURATION,
+        max_overruns=1,
+        clock=lambda: float(next(ticks)),
+        engine="compiled",
     )
     q, v = _measurements(ctrl, 0)
     ctrl.start_trial()
@@ -190,8 +197,11 @@ def test_compiled_step_converts_and_refuses_inputs_as_python_does(two_link):
         c.start_trial()
     # an int t, lists, float32 and a column: converted
     _close(cc.step(0, list(q[0]), tuple(v[0])), py.step(0, list(q[0]), tuple(v[0])), "step 0")
-    _close(cc.step(TC, q[1].astype(np.float32), v[1][:, None]), py.step(TC, q[1].astype(np.float32), v[1][:, None]),
-           "step 1")
+    _close(
+        cc.step(TC, q[1].astype(np.float32), v[1][:, None]),
+        py.step(TC, q[1].astype(np.float32), v[1][:, None]),
+        "step 1",
+    )
     for c in (py, cc):
         with pytest.raises(ShapeError, match="q_measured"):
             c.step(2 * TC, "abc", v[2])

@@ -342,7 +342,11 @@ class Controller:
         lib = kernel.load_kernel() if kernel.kernel_status() == "compiled" else None
         why = ""
         if not kernel.has_step(lib):
-            why = kernel.kernel_status() if lib is None else "the compiled kernel predates the controller's step (rebuild it)"
+            why = (
+                kernel.kernel_status()
+                if lib is None
+                else "the compiled kernel predates the controller's step (rebuild it)"
+            )
         elif not kernel.supports_model(self.robot.model):
             why = f"robot {self.robot.name!r} has a joint type the compiled kernel does not know"
         elif not _compiled_law(self.law, self.interface):
@@ -359,8 +363,7 @@ class Controller:
                 raise KernelUnavailableError(f"engine='compiled' needs the compiled kernel's step: {why}")
             return None
         self._lib = lib
-        R = self.law.rho_matrix()
-        self._mass_logged = R is not None
+        self._mass_logged = False  # finish_trial forms μ = eig(M̂(q_i)⁻¹·R) from the logged q in one kernel call
         return kernel.build_step(
             lib,
             self.robot.model,
@@ -400,7 +403,7 @@ class Controller:
                 q_measured = as_measured_vector(q_measured, self.n, "q_measured [rad]")
                 v_measured = as_measured_vector(v_measured, self.n, "v_measured [rad/s]")
             elif status == "non-finite":
-                raise self._nonfinite(float(t))
+                raise self._nonfinite(float(t))  # type: ignore[arg-type]
             else:  # pragma: no cover - a status this version does not know
                 raise ParameterError(f"the compiled step returned status {stepper.status}")
             u = stepper.step(t, q_measured, v_measured)
@@ -476,8 +479,14 @@ class Controller:
         log, self._log = self._log, None
         if self._stepper is not None:
             self._stepper.stop()
-        # The compiled step logs M(q_i) only for a law with a ρ (R); without one ρ is NaN.
-        rho = _rho_along(self.law, log.pop("mass")) if "mass" in log else np.full(self.samples, np.nan)
+        # μ = eig(M̂(q_i)⁻¹·R) at the measured q_i in one kernel call (the trial engines' own), else from the
+        # M̂(q_i) the Python step logged.
+        mass, R = log.pop("mass", None), self.law.rho_matrix()
+        if R is not None and not self.law.rho_uses_mass:  # ρ independent of μ (as the trial engines pass it)
+            mu = np.full((self.samples, R.shape[0]), np.nan)
+        else:
+            mu = kernel.mu_rows(self.law, self.robot.model, log["q"])
+        rho = np.full(self.samples, np.nan) if R is None else _rho_along(self.law, mass, mu)
         x0 = np.concatenate([log["q"][0], log["v"][0]])
         return Trial(t=self.grid.times, rho=rho, x0=x0, s0=self._s0.copy(), **log)
 
@@ -529,7 +538,7 @@ class Controller:
             storage.fault_point("controller-save")
             fh.write(data[len(data) // 2 :])
 
-        return storage.atomic_write(path, write)
+        return storage.atomic_write(path, write)  # type: ignore[arg-type]
 
     def restore(self, path: str | Path) -> None:
         """Load a memory saved by :meth:`save` by a controller for the same arm, reference, surface, law, grid.

@@ -46,6 +46,7 @@ __all__ = [
     "build_step",
     "inverse_dynamics_rows",
     "mass_times_rows",
+    "mu_rows",
     "start_step",
     "divergence_error",
     "kernel_form",
@@ -430,7 +431,7 @@ STEP_STATUS = {
 
 def has_step(lib: Any) -> bool:
     """True when the loaded kernel has the controller's step (a kernel built before it has not)."""
-    return lib is not None and hasattr(lib, "Step") and hasattr(lib, "rows_call")
+    return lib is not None and all(hasattr(lib, name) for name in ("Step", "rows_call", "mu_rows"))
 
 
 def build_step(
@@ -489,7 +490,9 @@ def start_step(
     s0: np.ndarray,
     previous: np.ndarray | None,
 ) -> None:
-    """Bind one trial: the law's form (zeros on the position interface: q_cmd = q_d + m), the surface,
+    """Bind one trial to the controller's ``Step``.
+
+    The law's form (zeros on the position interface: q_cmd = q_d + m), the surface,
     ``inputs`` = (qd, vd, ad, decay, memory) and the arrays the step writes in place: ``log`` (the
     ``signals``, in the kernel's order q v qdd u e edot s sdot, and ``mass`` when the step logs M),
     ``step_times``, ``s0``; ``previous``: the torque held at t = 0 (None: no rate limit at t = 0).
@@ -549,3 +552,22 @@ def inverse_dynamics_rows(model: pin.Model, q: np.ndarray, v: np.ndarray, a: np.
     return np.array([pin.rnea(model, data, qi, vi, ai) for qi, vi, ai in zip(q, v, a)], dtype=float).reshape(
         np.shape(a)
     )
+
+
+def mu_rows(law: Any, model: pin.Model, q: np.ndarray) -> np.ndarray | None:
+    """μ_i = eig(M(q_i)⁻¹·R) at every row (rows × n, ascending) in one kernel call, as the trial engines form it.
+
+    None when the law's ρ is not a function of μ (``law.rho_root()`` is None), or the kernel (or its
+    batch) is not available: the caller then forms μ from the stacked M(q_i)
+    (:func:`~pdtilc_pin.laws.base.eigenvalues_minv_times`).
+    """
+    root = law.rho_root()
+    module, _ = _load()
+    if root is None or not has_step(module) or not supports_model(model):
+        return None
+    n = model.nv
+    zero = np.zeros((n, n))
+    form = module.Form(Gs=zero, Gr=zero, Gp=zero, Gd=zero, K=zero, Cp=zero, Cd=zero, model=False, rho_root=root)
+    arrays = model_arrays(model)
+    arrays.pop("njoints")
+    return np.asarray(module.mu_rows(**arrays, form=form, q=np.ascontiguousarray(q, dtype=float)))

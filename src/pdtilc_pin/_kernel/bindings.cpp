@@ -399,7 +399,26 @@ Array rows_call(const IntArray& parents, const IntArray& types, const Array& axe
   return out;
 }
 
+// μ_i = eig(M(q_i)⁻¹·R) for every row (a trial's ρ, the controller's finish_trial, through kernel.py).
+Array mu_rows(const IntArray& parents, const IntArray& types, const Array& axes, const Array& placements,
+              const Array& inertias, const Array& gravity, const Form& form, const Array& q) {
+  const pdtilc::ModelSpec spec = spec_of(parents, types, axes, placements, inertias, gravity);
+  if (q.ndim() != 2) throw std::invalid_argument("kernel argument q must have shape (rows, n)");
+  const py::ssize_t rows = q.shape(0), n = q.shape(1);
+  const double* qp = checked(q, {rows, n}, "q");
+  Array out({rows, n});
+  double* o = out.mutable_data();
+  {
+    py::gil_scoped_release release;
+    pdtilc::mu_rows(spec, form, rows, qp, o);
+  }
+  return out;
+}
+
 void bind_step(py::module_& m) {
+  m.def("mu_rows", &mu_rows, py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
+        py::arg("inertias"), py::arg("gravity"), py::arg("form"), py::arg("q"),
+        "mu = eig(M(q_i)^-1 R) per row, ascending (the form's rho_root L = R^(-1/2))");
   m.def("rows_call", &rows_call, py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
         py::arg("inertias"), py::arg("gravity"), py::arg("q"), py::arg("x"), py::arg("a") = py::none(),
         "a = None: M(q_i)·x_i per row; else RNEA(q_i, x_i, a_i) (x the velocities) per row");

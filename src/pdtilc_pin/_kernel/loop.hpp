@@ -128,5 +128,32 @@ inline void feedback(const Form& f, const double* memory, const double* ad, cons
   }
 }
 
+// μ = eig(M⁻¹·R) at q into mu (n values, ascending), as 1/eig(L·M·L), L = R^(−1/2) (Form::root).
+inline void eigen_mu(const Form& f, const Model& model, Data& data, const Vec& q, double* mu, Work& w,
+                     Result& calls) {
+  const Mat& M = call_crba(model, data, q);
+  ++calls.crba;
+  const int n = f.n;
+  if (f.diag_root) {
+    const Vec& l = f.root_diag;
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) w.sym(i, j) = l[i] * M(i, j) * l[j];
+  } else {
+    w.sym.noalias() = f.root * M * f.root;
+  }
+  if (n == 2) {
+    // Closed form: the larger root without cancellation, the smaller one as det / larger.
+    const double a = w.sym(0, 0), b = 0.5 * (w.sym(0, 1) + w.sym(1, 0)), c = w.sym(1, 1);
+    const double hi = 0.5 * (a + c) + std::hypot(0.5 * (a - c), b);
+    const double lo = (a * c - b * b) / hi;
+    mu[0] = 1.0 / hi;
+    mu[1] = 1.0 / lo;
+    return;
+  }
+  w.eig.compute(w.sym, Eigen::EigenvaluesOnly);
+  ++calls.eig;
+  for (int i = 0; i < n; ++i) mu[i] = 1.0 / w.eig.eigenvalues()[n - 1 - i];
+}
+
 }  // namespace
 }  // namespace pdtilc

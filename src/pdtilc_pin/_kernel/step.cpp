@@ -223,4 +223,18 @@ void inverse_dynamics(const ModelSpec& spec, long rows, const double* q, const d
   }
 }
 
+void mu_rows(const ModelSpec& spec, const Form& form, long rows, const double* q, double* out) {
+  const Model model = build_model(spec);
+  Data data(model);
+  const int n = model.nv;
+  if (!form.measure_mu || form.n != n) throw std::invalid_argument("mu_rows needs a form of the model that measures mu");
+  Work w(n);
+  Result calls;
+  Vec qi(n);
+  for (long i = 0; i < rows; ++i) {
+    qi = Eigen::Map<const Vec>(q + i * n, n);
+    eigen_mu(form, model, data, qi, out + i * n, w, calls);
+  }
+}
+
 }  // namespace pdtilc

@@ -78,5 +78,7 @@ class Stepper {
 void mass_times(const ModelSpec& spec, long rows, const double* q, const double* x, double* out);
 void inverse_dynamics(const ModelSpec& spec, long rows, const double* q, const double* v, const double* a,
                       double* out);
+// μ_i = eig(M(q_i)⁻¹·R) (n values per row, ascending) for a form that measures μ (the trial engines' own).
+void mu_rows(const ModelSpec& spec, const Form& form, long rows, const double* q, double* out);
 
 }  // namespace pdtilc

@@ -21,8 +21,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 
+from .. import kernel
 from ..exceptions import ShapeError
 from .base import FeedbackForm
 from .model_rate import ModelRateILC
@@ -66,8 +66,5 @@ class ArimotoInverseILC(ModelRateILC):
         dt = float(trial.t[1] - trial.t[0])
         eddot = np.gradient(trial.edot, dt, axis=0)
         closed = trial.e @ self.Kp.T + trial.edot @ self.Kd.T
-        model, data = self.robot.model, self._data
-        for i, q in enumerate(trial.q):
-            m = pin.crba(model, data, q)
-            closed[i] += (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+        closed += kernel.mass_times_rows(self.robot.model, trial.q, eddot)  # M̂(q_i)·ë_i, one kernel call
         return memory - self.gamma * closed

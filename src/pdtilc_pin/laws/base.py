@@ -306,8 +306,10 @@ class TrialModel:
             raise ParameterError(f"substeps must be an integer >= 1, got {self.substeps!r}")
         rows = (2 * self.grid.steps + 1, self.robot.nv)
         if np.shape(self.qd) != rows or np.shape(self.vd) != rows:
-            raise ShapeError(f"the reference of a TrialModel must be {rows} on the half-step grid, got "
-                             f"{np.shape(self.qd)} and {np.shape(self.vd)}")
+            raise ShapeError(
+                f"the reference of a TrialModel must be {rows} on the half-step grid, got "
+                f"{np.shape(self.qd)} and {np.shape(self.vd)}"
+            )
 
 
 class LearningLaw(ABC):
@@ -428,6 +430,7 @@ class LearningLaw(ABC):
         """L = R^(−1/2) when ρ is a function of μ = eig(M⁻¹·R) (μ = 1/eig(L·M·L), as the kernel forms it), else None."""
         R = self.rho_matrix()
         return inverse_sqrt(R) if R is not None and self.rho_uses_mass else None
+
     def contraction(self, mu: np.ndarray) -> np.ndarray:
         """The contraction factor from the eigenvalues μ of M⁻¹·R (last axis: the n eigenvalues)."""
         raise NotImplementedError(f"{type(self).__name__} sets rho_matrix() and must implement contraction()")
@@ -585,4 +588,3 @@ def model_rate_contraction(
         model_mass, plant_mass = model_mass + Ka, plant_mass + Ka
     nu = generalised_eigenvalues(model_mass, plant_mass)
     return np.max(np.abs(1.0 - gamma * nu), axis=-1)
-

@@ -75,5 +75,5 @@ class ComputedTorqueILC(ModelRateILC):
         """(1 − γ)·m_k + γ·(u_k − RNEA_M̂(q_k, q̇_k, q̈_k)) (:func:`~.realisable.model_residual`)."""
         if memory.shape != trial.u.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
-        residual = model_residual(self.robot, self._data, trial, shift=self.delay)
+        residual = model_residual(self.robot, trial, shift=self.delay)
         return (1.0 - self.gamma) * memory + self.gamma * residual

@@ -68,7 +68,6 @@ class ModelRateILC(LearningLaw):
             raise ParameterError(f"learning rate gamma must lie in [0, 2) (0: learning off), got {gamma!r}")
         super().__init__(n, q_filter)
         self.robot, self.gamma = robot, float(gamma)
-        self._data = robot.model.createData()
         self._form = self.feedback_form()
 
     def feedback_form(self) -> FeedbackForm:

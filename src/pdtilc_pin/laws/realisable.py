@@ -42,8 +42,8 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pinocchio as pin
 
+from .. import kernel
 from ..exceptions import ParameterError, ShapeError
 from .base import (
     GAIN,
@@ -85,7 +85,7 @@ def sampled_loop_bound(delay: int) -> float:
     return 2.0 * math.sin(math.pi / (2.0 * (2 * delay + 1)))
 
 
-def model_residual(robot: Robot, data: Any, trial: Trial, *, full: bool = True, shift: int = 0) -> np.ndarray:
+def model_residual(robot: Robot, trial: Trial, *, full: bool = True, shift: int = 0) -> np.ndarray:
     """u_k − RNEA_M̂(q_k, q̇_k, q̈_k) (``full``) or u_k − M̂(q_k)·ë_k, samples × n [N·m], on the stored trial.
 
     q̈_k = q̈_d + ë_k with ë_k the central difference of the stored ė_k and q̈_d that of q̇ − ė
@@ -100,16 +100,13 @@ def model_residual(robot: Robot, data: Any, trial: Trial, *, full: bool = True, 
     idx = np.minimum(np.arange(len(trial.t)) + int(shift), len(trial.t) - 1)
     eddot = np.gradient(trial.edot, dt, axis=0)[idx]
     target = np.array(trial.u, dtype=float)
-    model = robot.model
     qs, vs = trial.q[idx], trial.v[idx]
+    # One kernel call for every sample (Pinocchio row by row without the kernel).
     if full:
         qdd = np.gradient(trial.v - trial.edot, dt, axis=0)[idx] + eddot
-        for i, (q, v) in enumerate(zip(qs, vs)):
-            target[i] -= pin.rnea(model, data, q, v, qdd[i])
+        target -= kernel.inverse_dynamics_rows(robot.model, qs, vs, qdd)
     else:
-        for i, q in enumerate(qs):
-            m = pin.crba(model, data, q)
-            target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+        target -= kernel.mass_times_rows(robot.model, qs, eddot)
     return target
 
 
@@ -170,7 +167,6 @@ class RealisablePTILC(LearningLaw):
         if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
             raise ParameterError(f"delay must be an integer >= 0 [periods], got {delay!r}")
         self.delay = int(delay)
-        self._data = robot.model.createData()
         zero = np.zeros((n, n))
         self._form = FeedbackForm(
             Gs=-self.Ks, Gr=-self.Ka, Gp=zero, Gd=zero, K=-self.Ka, model=self.feedforward, Cp=zero, Cd=zero
@@ -242,7 +238,7 @@ class RealisablePTILC(LearningLaw):
         """
         if memory.shape != trial.u.shape:
             raise ShapeError(f"memory {memory.shape} and trial {trial.u.shape} differ in shape")
-        target = model_residual(self.robot, self._data, trial, full=self.feedforward, shift=self.delay)
+        target = model_residual(self.robot, trial, full=self.feedforward, shift=self.delay)
         return (1.0 - self.gamma) * memory + self.gamma * target
 
     def rho_matrix(self) -> np.ndarray | None:

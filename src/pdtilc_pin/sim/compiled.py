@@ -12,7 +12,7 @@ from ..controller import Controller, _rho_along
 from ..laws import LearningLaw
 from ..robot import Robot
 from ..surface import PredefinedTimeSurface
-from ..trial import TimeGrid, Trial
+from ..trial import SIGNALS, TimeGrid, Trial
 from .digital import DigitalSettings, TrialNoise, digital_instability, stage_disturbance
 from .ideal import _StageInputs
 
@@ -90,6 +90,6 @@ def run_digital_trial_compiled(
         trial_index=trial_index,
         record=record,
     ).arrays
-    names = ("q", "v", "qdd", "u", "e", "edot", "s", "sdot", "s0")
     rho = _rho_along(controller.law, None, out["mu"])
-    return Trial(t=controller.grid.times, rho=rho, x0=np.array(x0, dtype=float), **{m: out[m] for m in names})
+    arrays = {name: out[name] for name in (*SIGNALS, "s0")}
+    return Trial(t=controller.grid.times, rho=rho, x0=np.array(x0, dtype=float), **arrays)
