@@ -16,6 +16,7 @@ The machine is shared: the load average is recorded beside the figures; end_tria
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -26,7 +27,7 @@ import numpy as np
 
 import pdtilc_pin as p
 from pdtilc_pin.controller import Controller
-from pdtilc_pin.laws import LawContext, law_from_params
+from pdtilc_pin.laws import LawContext, LearningLaw, law_from_params
 
 OUT = Path(__file__).resolve().parent / "controller.json"
 GOALS = {"step_p50_us": 5.0, "step_p99_us": 20.0, "step_max_us": 200.0, "end_trial_s": 0.05}
@@ -36,11 +37,21 @@ def _reference(n: int) -> p.SinusoidReference:
     return p.SinusoidReference(amplitude=[0.3] * n, omega=[1.0] * n, offset=0.2)
 
 
-def _controller(robot: p.Robot, name: str, duration: float, engine: str) -> Controller:
+def _law(robot: p.Robot, name: str) -> LearningLaw:
+    """The registry's law with its default gains (derived from the arm: seconds for some laws)."""
+    return law_from_params(name, {}, LawContext(robot, np.atleast_2d(_reference(robot.nv).position(0.0))))
+
+
+def _controller(robot: p.Robot, law: LearningLaw, duration: float, engine: str) -> Controller:
     reference = _reference(robot.nv)
-    law = law_from_params(name, {}, LawContext(robot, np.atleast_2d(reference.position(0.0))))
     return Controller(
-        robot, reference, p.PredefinedTimeSurface(Ts=4.0), law, period=1e-3, duration=duration, engine=engine
+        robot,
+        reference,
+        p.PredefinedTimeSurface(Ts=4.0),
+        copy.deepcopy(law),
+        period=1e-3,
+        duration=duration,
+        engine=engine,
     )
 
 
@@ -67,6 +78,7 @@ def _figures(ns: np.ndarray) -> dict[str, float]:
         "step_p50_us": float(np.percentile(us, 50)),
         "step_p99_us": float(np.percentile(us, 99)),
         "step_max_us": float(us.max()),
+        "steps_over_200us": int(np.count_nonzero(us > 200.0)),
     }
 
 
@@ -93,13 +105,15 @@ def main() -> None:
         "end_trial_robot": "ur5",
         "laws": {},
     }
+    built: dict[tuple[str, str], LearningLaw] = {}
     for arm in args.arms:
         robot = p.load_robot(arm)
         rows: dict[str, object] = {}
         for name in names:
             row = {}
+            law = built[arm, name] = _law(robot, name)
             for engine, steps in (("compiled", args.steps), ("python", args.python_steps)):
-                ctrl = _controller(robot, name, args.duration, engine)
+                ctrl = _controller(robot, law, args.duration, engine)
                 assert ctrl.engine == engine
                 _step_times(ctrl, min(steps, 2000))  # warm up
                 row[engine] = _figures(_step_times(ctrl, steps))
@@ -116,7 +130,8 @@ def main() -> None:
     if not args.skip_end_trial:
         robot = p.load_robot("ur5")
         for name in names:
-            ctrl = _controller(robot, name, args.duration, "compiled")
+            law = built.get(("ur5", name)) or _law(robot, name)
+            ctrl = _controller(robot, law, args.duration, "compiled")
             ends = []
             for _ in range(args.repeats + 1):
                 _step_times(ctrl, ctrl.samples)
@@ -129,7 +144,9 @@ def main() -> None:
                 "load_average": list(os.getloadavg()),
             }
             out["laws"][name] = row  # type: ignore[index]
-            print(f"ur5    {name:18s} end_trial {row['end_trial_median_s'] * 1e3:7.1f} ms (first {ends[0] * 1e3:.0f} ms)")
+            print(
+                f"ur5    {name:18s} end_trial {row['end_trial_median_s'] * 1e3:7.1f} ms (first {ends[0] * 1e3:.0f} ms)"
+            )
     OUT.write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {OUT}")
 

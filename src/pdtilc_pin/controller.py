@@ -194,7 +194,6 @@ class Controller:
         self._q_hold: np.ndarray | None = None
         self._s0 = np.zeros(n)
         self._lib: Any = None
-        self._mass_logged = True
         self._stepper = self._compiled_step(engine)
         self.engine = "python" if self._stepper is None else "compiled"
         self._native_clock = clock is time.perf_counter
@@ -224,7 +223,7 @@ class Controller:
         t = 0); None: the first step is not rate limited.
         """
         self._log = {name: np.zeros((self.samples, self.n)) for name in SIGNALS}
-        if self._stepper is None or self._mass_logged:
+        if self._stepper is None:  # the Python step logs M̂(q_i) (μ from them without the kernel)
             self._log["mass"] = np.zeros((self.samples, self.n, self.n))
         self._i = 0
         self._s0 = np.zeros(self.n)
@@ -363,7 +362,6 @@ class Controller:
                 raise KernelUnavailableError(f"engine='compiled' needs the compiled kernel's step: {why}")
             return None
         self._lib = lib
-        self._mass_logged = False  # finish_trial forms μ = eig(M̂(q_i)⁻¹·R) from the logged q in one kernel call
         return kernel.build_step(
             lib,
             self.robot.model,
@@ -373,7 +371,6 @@ class Controller:
             deadline=self.deadline,
             filtered=self.acceleration == "filtered",
             position=self.interface == "position",
-            mass=self._mass_logged,
             timed=self.clock is time.perf_counter,
             torque_limit=self.torque_limit,
             rate_limit=self.torque_rate_limit,
@@ -482,6 +479,7 @@ class Controller:
         # μ = eig(M̂(q_i)⁻¹·R) at the measured q_i in one kernel call (the trial engines' own), else from the
         # M̂(q_i) the Python step logged.
         mass, R = log.pop("mass", None), self.law.rho_matrix()
+        mu: np.ndarray | None
         if R is not None and not self.law.rho_uses_mass:  # ρ independent of μ (as the trial engines pass it)
             mu = np.full((self.samples, R.shape[0]), np.nan)
         else:

@@ -444,7 +444,6 @@ def build_step(
     deadline: float,
     filtered: bool,
     position: bool,
-    mass: bool,
     timed: bool,
     torque_limit: np.ndarray,
     rate_limit: np.ndarray,
@@ -468,7 +467,6 @@ def build_step(
         deadline=deadline,
         filtered=filtered,
         position=position,
-        mass=mass,
         timed=timed,
         torque_limit=np.ascontiguousarray(torque_limit, dtype=float),
         rate_limit=np.ascontiguousarray(rate_limit, dtype=float),
@@ -494,7 +492,7 @@ def start_step(
 
     The law's form (zeros on the position interface: q_cmd = q_d + m), the surface,
     ``inputs`` = (qd, vd, ad, decay, memory) and the arrays the step writes in place: ``log`` (the
-    ``signals``, in the kernel's order q v qdd u e edot s sdot, and ``mass`` when the step logs M),
+    ``signals``, in the kernel's order q v qdd u e edot s sdot),
     ``step_times``, ``s0``; ``previous``: the torque held at t = 0 (None: no rate limit at t = 0).
     """
     if position:
@@ -507,7 +505,6 @@ def start_step(
         kernel_surface(lib, surface),
         *(np.ascontiguousarray(x, dtype=float) for x in inputs),
         rows=[log[name] for name in signals],
-        mass=log.get("mass"),
         step_times=step_times,
         s0=s0,
         previous=previous,

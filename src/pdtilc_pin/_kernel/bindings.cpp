@@ -272,7 +272,7 @@ struct StepObject {
   }
 
   void start(const Form& f, const Surface& sf, const Array& qd, const Array& vd, const Array& ad, const Array& decay,
-             const Array& memory, const py::list& rows, const py::object& mass, const py::handle& step_times,
+             const Array& memory, const py::list& rows, const py::handle& step_times,
              const py::handle& s0, const py::object& previous) {
     if (f.n != n) throw std::invalid_argument("kernel argument form has another number of joints than the model");
     if (rows.size() != 8) throw std::invalid_argument("kernel argument rows must be the 8 logs of trial.SIGNALS");
@@ -286,7 +286,6 @@ struct StepObject {
     tr.memory = input_of(memory, {samples, n}, "memory");
     static const char* const names[] = {"q", "v", "qdd", "u", "e", "edot", "s", "sdot"};
     for (int k = 0; k < 8; ++k) tr.rows[k] = rows_of(rows[k], {samples, n}, names[k]);
-    if (!mass.is_none()) tr.mass = rows_of(mass, {samples, n, n}, "mass");
     tr.step_times = rows_of(step_times, {samples}, "step_times");
     tr.s0 = rows_of(s0, {n}, "s0");
     std::vector<double> prev;
@@ -353,7 +352,7 @@ struct StepObject {
 std::unique_ptr<StepObject> make_step(const IntArray& parents, const IntArray& types, const Array& axes,
                                       const Array& placements, const Array& inertias, const Array& gravity,
                                       int samples, double dt, double beta, double deadline, bool filtered,
-                                      bool position, bool mass, bool timed, const Array& torque_limit,
+                                      bool position, bool timed, const Array& torque_limit,
                                       const Array& rate_limit, const Array& hold_damping) {
   if (samples < 1 || !(dt > 0.0)) throw std::invalid_argument("kernel arguments samples must be >= 1 and dt > 0");
   pdtilc::StepConfig c;
@@ -363,7 +362,6 @@ std::unique_ptr<StepObject> make_step(const IntArray& parents, const IntArray& t
   c.deadline = deadline;
   c.filtered = filtered;
   c.position = position;
-  c.mass = mass;
   c.timed = timed;
   const auto vec = [](const Array& a, const char* name) {
     if (a.ndim() != 1) throw std::invalid_argument(std::string("kernel argument ") + name + " must have shape (n,)");
@@ -425,11 +423,11 @@ void bind_step(py::module_& m) {
   py::class_<StepObject>(m, "Step", "The controller's step (controller.py engine='compiled'), built once per Controller")
       .def(py::init(&make_step), py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
            py::arg("inertias"), py::arg("gravity"), py::arg("samples"), py::arg("dt"), py::arg("beta"),
-           py::arg("deadline"), py::arg("filtered"), py::arg("position"), py::arg("mass"), py::arg("timed"),
+           py::arg("deadline"), py::arg("filtered"), py::arg("position"), py::arg("timed"),
            py::arg("torque_limit"), py::arg("rate_limit"), py::arg("hold_damping"))
       .def("start", &StepObject::start, py::arg("form"), py::arg("surface"), py::arg("qd"), py::arg("vd"),
-           py::arg("ad"), py::arg("decay"), py::arg("memory"), py::arg("rows"), py::arg("mass"),
-           py::arg("step_times"), py::arg("s0"), py::arg("previous"))
+           py::arg("ad"), py::arg("decay"), py::arg("memory"), py::arg("rows"), py::arg("step_times"),
+           py::arg("s0"), py::arg("previous"))
       .def("stop", [](StepObject& s) { s.stepper.stop(); })
       .def("step", &StepObject::step, py::arg("t"), py::arg("q"), py::arg("v"))
       .def("hold", &StepObject::hold, py::arg("q"), py::arg("v"))

@@ -6,7 +6,7 @@
 //   â = 0 at i = 0, else (q̇_i − q̇_(i−1))/Tc, or â_(i−1) + β·((q̇_i − q̇_(i−1))/Tc − â_(i−1)) (filtered)
 //   S, R (loop.hpp signals);  u = u0 + K·â (loop.hpp feedback), or q_cmd = q_d,i + m_i (position)
 //   u ← clip(u, u_prev ± rate·Tc), then clip(u, ±limit)                       (torque interface)
-// and the row i of every log (q, q̇, â, u, e, ė, S, R + â; M(q) when the law's ρ needs it).
+// and the row i of every log (q, q̇, â, u, e, ė, S, R + â); ρ's μ is formed between trials (mu_rows).
 // Every buffer is sized at construction or bound at start: a step allocates nothing.
 
 #include "step.hpp"
@@ -157,12 +157,6 @@ int Stepper::step(double t, const double* q_in, const double* v_in, double* out)
     tr.rows[5][row + j] = w.ed[j];
     tr.rows[6][row + j] = w.s[j];
     tr.rows[7][row + j] = w.rest[j] + a[j];
-  }
-  if (m.cfg.mass) {
-    const Mat& M = call_crba(m.model, m.data, m.q);
-    double* dst = tr.mass + i * n * n;
-    for (int r = 0; r < n; ++r)
-      for (int c = 0; c < n; ++c) dst[r * n + c] = M(r, c);
   }
   m.i = i + 1;
   std::memcpy(out, m.u.data(), sizeof(double) * n);

@@ -30,7 +30,6 @@ struct StepConfig {
   double dt = 0.0, beta = 1.0, deadline = 0.0;
   bool filtered = false;  // acceleration = "filtered"
   bool position = false;  // the position interface: q_cmd = q_d + m (laws/position.py), no limits, no K
-  bool mass = false;      // log M(q_i) (the law's ρ needs it)
   bool timed = true;      // measure the step's own time (CLOCK_MONOTONIC, time.perf_counter's clock)
   Vec torque_limit, rate_limit, hold_damping;  // per joint (inf: none)
 };
@@ -39,7 +38,6 @@ struct StepConfig {
 struct StepTrial {
   const double *qd = nullptr, *vd = nullptr, *ad = nullptr, *decay = nullptr, *memory = nullptr;
   double* rows[8] = {};  // q v qdd u e edot s sdot (trial.SIGNALS), samples × n each
-  double* mass = nullptr;        // samples × n × n (when StepConfig::mass)
   double* step_times = nullptr;  // samples [s]
   double* s0 = nullptr;          // n
   const double* previous = nullptr;  // the torque held at t = 0 (rate limit from it), or null
