@@ -1,7 +1,7 @@
 """The compiled trial kernel: both trial loops of :mod:`pdtilc_pin.sim` in C++ over Pinocchio, and their Python adapter.
 
 Built at install time against pip's ``pin`` headers (see setup.py) as a pybind11 extension
-(``_kernel/engine.cpp`` over Pinocchio, ``_kernel/bindings.cpp`` over pybind11) whose arguments
+(``_kernel/engine.cpp`` and ``_kernel/step.cpp`` over Pinocchio, ``_kernel/bindings.cpp`` over pybind11) whose arguments
 are typed and shape-checked. The model is handed over joint by joint (type, axis, placement,
 inertia), so the C++ side runs on the very model the Python side loaded, reduced models and
 gravity included. When the kernel is missing or fails its self-check, callers fall back to the
@@ -12,7 +12,12 @@ The adapter is the only code that talks to the extension: :func:`run_ideal` and
 :func:`run_digital` hand one trial over (the law's form, the surface and the hardware as objects
 built once per trial) and turn the kernel's status into an error through one map
 (:data:`STATUS`); the engines' failure messages (:func:`divergence_error`,
-:func:`singular_error`, :func:`torque_error`) are shared with the numpy engines.
+:func:`singular_error`, :func:`torque_error`) are shared with the numpy engines. The controller's
+compiled step (``Controller(engine="compiled")``) is a kernel ``Step`` built by :func:`build_step`
+and bound to each trial by :func:`start_step` (its statuses: :data:`STEP_STATUS`); the laws'
+updates and the controller's ρ take their model terms for every sample in one call
+(:func:`mass_times_rows`, :func:`inverse_dynamics_rows`, :func:`mu_rows`; Pinocchio row by row
+without the kernel). The module duck-types the laws and the surface, so it sits below them.
 """
 
 from __future__ import annotations
