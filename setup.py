@@ -55,15 +55,20 @@ def _kernel_extension(prefix: Path) -> Extension:
 
     return Extension(
         "pdtilc_pin._trial_kernel",
-        # Three units: engine.cpp over Pinocchio (calling the library's own instantiations of the
-        # algorithms, so none is compiled here), linearise.cpp (∂ABA along a trial), bindings.cpp over pybind11.
+        # Four units: engine.cpp (the trial loops), step.cpp (the controller's step) and linearise.cpp
+        # (∂ABA along a trial) over Pinocchio (calling the library's own instantiations of the
+        # algorithms, so none is compiled here; loop.hpp holds what the loops share, model.hpp the
+        # model's construction), bindings.cpp over pybind11.
         sources=[
             "src/pdtilc_pin/_kernel/engine.cpp",
+            "src/pdtilc_pin/_kernel/step.cpp",
             "src/pdtilc_pin/_kernel/linearise.cpp",
             "src/pdtilc_pin/_kernel/bindings.cpp",
         ],
         depends=[
             "src/pdtilc_pin/_kernel/engine.hpp",
+            "src/pdtilc_pin/_kernel/loop.hpp",
+            "src/pdtilc_pin/_kernel/step.hpp",
             "src/pdtilc_pin/_kernel/surface.hpp",
             "src/pdtilc_pin/_kernel/model.hpp",
             "src/pdtilc_pin/_kernel/linearise.hpp",
