@@ -5,12 +5,25 @@ extension (typed, shape-checked arguments; the GIL released during a trial), bui
 without debug information and stripped. It is optional: when its build fails the install
 goes on and pdtilc_pin falls back to its numpy simulator (same results, slower), saying
 so at run time; set ``PDTILC_REQUIRE_KERNEL=1`` to make a failed build an error instead.
+
+One compile per machine: a built kernel is kept in a build cache and copied, not compiled
+again, by the next install whose key matches (``pip install .`` then ``pip install -e .``).
+The key is a SHA-256 of the kernel's sources and headers, the compile and link flags, the
+compiler command and its ``--version``, the Pinocchio (``pin``), ``cmeel-eigen`` and pybind11
+versions, Pinocchio's ``config.hpp`` and the Python version and extension suffix. The cache
+folder is ``$PDTILC_BUILD_CACHE`` if set, else ``$XDG_CACHE_HOME/pdtilc_pin``, else
+``~/.cache/pdtilc_pin``; ``PDTILC_BUILD_CACHE=off`` turns the cache off.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import shutil
+import subprocess
 import sys
+import sysconfig
+from importlib import metadata
 from pathlib import Path
 
 from setuptools import Extension, setup
@@ -28,6 +41,58 @@ def _cmeel_prefix() -> Path | None:
     return None
 
 
+HERE = Path(__file__).resolve().parent
+KERNEL_DIR = HERE / "src" / "pdtilc_pin" / "_kernel"
+
+
+def _build_cache_dir() -> Path | None:
+    """The kernel build cache folder, or None when ``PDTILC_BUILD_CACHE=off``."""
+    explicit = os.environ.get("PDTILC_BUILD_CACHE")
+    if explicit is not None and explicit.strip().lower() in ("off", "0", "no", "false", ""):
+        return None
+    if explicit:
+        return Path(explicit).expanduser()
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "pdtilc_pin"
+
+
+def _version(dist: str) -> str:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "absent"
+
+
+def _kernel_key(ext: Extension, compiler_cmd: list[str]) -> str:
+    """SHA-256 over everything that changes the compiled kernel (see the module docstring)."""
+    import pybind11
+
+    digest = hashlib.sha256()
+
+    def add(label: str, value: str | bytes) -> None:
+        data = value if isinstance(value, bytes) else value.encode()
+        digest.update(f"{label}:{len(data)}:".encode() + data)
+
+    for path in sorted(KERNEL_DIR.glob("*.[ch]pp")) + [HERE / "setup.py"]:
+        add(path.name, path.read_bytes())
+    add("flags", repr((ext.extra_compile_args, ext.extra_link_args, ext.define_macros, ext.libraries)))
+    add("compiler", repr(compiler_cmd))
+    try:
+        version = subprocess.run(
+            [compiler_cmd[0], "--version"], capture_output=True, text=True, timeout=30, check=False
+        ).stdout
+    except (OSError, subprocess.SubprocessError, IndexError):
+        version = "unknown"
+    add("compiler-version", version)
+    add("versions", repr((_version("pin"), _version("cmeel-eigen"), pybind11.__version__)))
+    for include in ext.include_dirs:
+        config = Path(include) / "pinocchio" / "config.hpp"
+        if config.is_file():
+            add("pinocchio-config", config.read_bytes())
+    add("python", repr((sys.version, sys.platform, sysconfig.get_config_var("EXT_SUFFIX"))))
+    return digest.hexdigest()[:32]
+
+
 class OptionalBuildExt(build_ext):
     """build_ext that warns instead of failing when the kernel cannot be compiled."""
 
@@ -41,13 +106,37 @@ class OptionalBuildExt(build_ext):
             print(f"pdtilc_pin: compiled kernel not built ({err}); the numpy simulator will be used")
 
     def build_extension(self, ext: Extension) -> None:
-        """Build one extension, or explain why not."""
+        """Copy the kernel from the build cache, or build it (and cache it), or explain why not."""
         try:
-            super().build_extension(ext)
+            self._cached_build(ext)
         except Exception as err:  # noqa: BLE001
             if REQUIRED:
                 raise
             print(f"pdtilc_pin: compiled kernel not built ({err}); the numpy simulator will be used")
+
+    def _cached_build(self, ext: Extension) -> None:
+        dest = Path(self.get_ext_fullpath(ext.name))
+        cache = _build_cache_dir()
+        if cache is None:
+            super().build_extension(ext)
+            return
+        compiler_cmd = list(getattr(self.compiler, "compiler_so", None) or [])
+        key = _kernel_key(ext, compiler_cmd)
+        cached = cache / f"_trial_kernel-{key}{sysconfig.get_config_var('EXT_SUFFIX') or '.so'}"
+        if cached.is_file():
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(cached, dest)
+            print(f"pdtilc_pin: compiled kernel reused from the build cache {cached} (not compiled again)")
+            return
+        print(f"pdtilc_pin: compiling the kernel (about 1.5 minutes on 2 cores); it will be cached as {cached}")
+        super().build_extension(ext)
+        try:  # a cache that cannot be written only costs the next install a compile
+            cache.mkdir(parents=True, exist_ok=True)
+            partial = cached.with_name(f"{cached.name}.{os.getpid()}.partial")
+            shutil.copyfile(dest, partial)
+            os.replace(partial, cached)
+        except OSError as err:
+            print(f"pdtilc_pin: the build cache {cache} is not writable ({err}); the kernel was not cached")
 
 
 def _kernel_extension(prefix: Path) -> Extension:
