@@ -29,7 +29,13 @@ def short_run() -> p.ILCResult:
 def kept(monkeypatch):
     """The figures a plot function draws, kept open for inspection."""
     figures = []
-    monkeypatch.setattr(plots.plt, "close", lambda fig: figures.append(fig))
+    real = plots.save_figure
+
+    def keep(fig, path):
+        figures.append(fig)
+        return real(fig, path)
+
+    monkeypatch.setattr(plots, "save_figure", keep)
     return figures
 
 

@@ -6,8 +6,9 @@ import argparse
 import contextlib
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,8 +27,10 @@ from .paper import (
     PAPER_TRIALS,
     PaperSetup,
     evaluate_claims,
+    identical_x0_run,
     run_paper_case,
 )
+from .parallel import parallel_map
 from .plots import write_figures
 from .report import console_table, write_report
 
@@ -88,34 +91,48 @@ def _paper(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     runs: dict[str, ILCResult] = {}
     for case in cases:
-        label = f"Case {case}"
         print(
-            f"== {label}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
+            f"== Case {case}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
             f"{args.duration:g} s, λ = {_lam_label(args.lam)}",
             file=sys.stderr,
         )
+
+    def run_case(case: int) -> ILCResult:
         with _keep_partial(out / f"case{case}_partial"):
-            result = run_paper_case(
+            return run_paper_case(
                 case,
                 trials=args.trials,
                 duration=args.duration,
                 lam=args.lam,
                 seed=args.seed,
-                setup=setup,
-                progress=ProgressPrinter(f"{label} "),
+                setup=PaperSetup(lam=args.lam, dt=args.dt),  # its own robot: the cases run concurrently
+                progress=ProgressPrinter(f"Case {case} "),
             )
+
+    for case, result in zip(cases, parallel_map(run_case, cases)):
+        label = f"Case {case}"
         result.save(out / f"case{case}")
         runs[label] = result
         print(f"\n{label} (λ = {_lam_label(args.lam)}, T = {args.duration:g} s)\n{console_table(result)}\n")
 
-    sections: list[tuple[str, str]] = []
+    # The sections' runs share nothing with each other: they overlap on the cores (app/parallel.py).
+    jobs: dict[str, Callable[[], Any]] = {}
     if not args.no_compare and 1 in cases:
-        sections.append(("Against classic ILC and computed torque", _paper_comparison(args, out)))
+        jobs["compare"] = lambda: _paper_comparison(args, out)
     if not args.no_sensitivity:
-        sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
+        jobs["sensitivity"] = lambda: _sensitivity(args, cases, runs, setup)
+        jobs["digital"] = lambda: _digital_section(args)
+    if "Case 1" in runs and len(runs["Case 1"]) >= 2:
+        jobs["identical"] = lambda: identical_x0_run(runs["Case 1"])
+    done = dict(zip(jobs, parallel_map(lambda job: job(), list(jobs.values()))))
+    sections: list[tuple[str, str]] = []
+    if "compare" in done:
+        sections.append(("Against classic ILC and computed torque", done["compare"]))
+    if "sensitivity" in done:
+        sections.append(("Sensitivity of the last-trial error", done["sensitivity"]))
     sections.append(("Torque against gravity", _gravity_note(setup)))
-    if not args.no_sensitivity:
-        sections.append(_digital_section(args))
+    if "digital" in done:
+        sections.append(done["digital"])
     sections.append(("Choices made where the paper is ambiguous", _ambiguities(args)))
     figures = write_figures(
         out,
@@ -130,7 +147,7 @@ def _paper(args: argparse.Namespace) -> int:
 
         figures_html = export_html(runs, out / "trials.html", robot=setup.robot)
         print(f"wrote {figures_html}", file=sys.stderr)
-    claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"))
+    claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"), case1_identical=done.get("identical"))
     report = write_report(
         out / "REPORT.md",
         "Predefined-time PD-type ILC: the paper's experiment reproduced",
@@ -179,21 +196,31 @@ def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILC
     ]
     variants = [(f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS]
     variants.append((f"λ = {_lam_label(args.lam)}, T = 30 s (Table 2)", args.lam, 30.0))
+    todo = [
+        (label, lam, duration, case)
+        for label, lam, duration in variants
+        for case in cases
+        if not (abs(lam - args.lam) < 1e-12 and duration == args.duration)
+    ]
+
+    def run(item: tuple[str, float, float, int]) -> ILCResult:
+        label, lam, duration, case = item
+        return run_paper_case(
+            case,
+            trials=args.trials,
+            duration=duration,
+            lam=lam,
+            seed=args.seed,
+            setup=PaperSetup(lam=lam, dt=setup.dt),  # its own robot: the variants run concurrently
+            progress=ProgressPrinter(f"sensitivity {label}, Case {case} "),
+        )
+
+    ran = dict(zip(todo, parallel_map(run, todo)))
     for label, lam, duration in variants:
         cells = []
         for case in cases:
-            if abs(lam - args.lam) < 1e-12 and duration == args.duration:
-                result = runs[f"Case {case}"]
-            else:
-                result = run_paper_case(
-                    case,
-                    trials=args.trials,
-                    duration=duration,
-                    lam=lam,
-                    seed=args.seed,
-                    setup=setup,
-                    progress=ProgressPrinter(f"sensitivity {label}, Case {case} "),
-                )
+            key = (label, lam, duration, case)
+            result = ran[key] if key in ran else runs[f"Case {case}"]
             cells += [f"{x:.2e}" for x in result.mae_after_ts[-1]]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -24,9 +24,12 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 from ..exceptions import ConfigError, DivergenceError
 from ..laws import LAWS
@@ -35,6 +38,7 @@ from ..metrics import rho_against_plant
 from ..results import ILCResult
 from .config import ExperimentConfig
 from .experiment import Experiment, build_experiment, run_built
+from .parallel import parallel_map
 from .report import _cell, _fmt, bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
 __all__ = [
@@ -138,6 +142,10 @@ class Comparison:
         """JSON-ready."""
         return {"setup": self.setup, "notes": self.notes, "laws": [o.to_dict() for o in self.outcomes]}
 
+    def plot_error(self) -> Figure:
+        """Worst joint's mean |e| after Ts against trial, log scale, one line per law (:func:`comparison_figure`)."""
+        return comparison_figure(self)
+
 
 def parse_laws(text: str) -> list[str]:
     """``"paper,arimoto"`` → names, each checked against the registry."""
@@ -220,8 +228,26 @@ def compare_laws(
     outcomes: list[LawOutcome] = []
     notes: list[str] = []
     setup: dict[str, object] = {}
-    for name, change in law_runs(laws, ablations=ablations):
+
+    def one(run: tuple[str, dict[str, Any]]) -> tuple[Experiment, LawOutcome]:
+        name, change = run
         exp = build_experiment(config_for(config, name, change))
+        start = time.perf_counter()
+        diverged = None
+        try:
+            label = ablation_label(name, change) if change else name
+            result = run_built(exp, progress=ProgressPrinter(f"{label} ") if progress else None)
+        except DivergenceError as err:
+            result = err.partial if err.partial is not None else ILCResult()
+            diverged = str(err)
+        outcome = _outcome(name, result, diverged, time.perf_counter() - start, exp)
+        if change:
+            outcome.label = ablation_label(name, change)
+        return exp, outcome
+
+    runs = list(law_runs(laws, ablations=ablations))
+    # The runs share nothing: they overlap on the cores (app/parallel.py), their results are in order.
+    for (name, change), (exp, outcome) in zip(runs, parallel_map(one, runs)):
         if not setup:
             setup = {
                 "robot": exp.robot.name,
@@ -237,17 +263,6 @@ def compare_laws(
             notes.extend(exp.notes[:1])
         if not change:
             notes.extend(f"{name}: {note}" for note in exp.notes[1:] if "gain" in note)
-        start = time.perf_counter()
-        diverged = None
-        try:
-            label = ablation_label(name, change) if change else name
-            result = run_built(exp, progress=ProgressPrinter(f"{label} ") if progress else None)
-        except DivergenceError as err:
-            result = err.partial if err.partial is not None else ILCResult()
-            diverged = str(err)
-        outcome = _outcome(name, result, diverged, time.perf_counter() - start, exp)
-        if change:
-            outcome.label = ablation_label(name, change)
         outcomes.append(outcome)
         if on_result is not None:
             on_result(outcome)
@@ -307,10 +322,20 @@ def comparison_table(comparison: Comparison) -> str:
 
 
 def plot_comparison(comparison: Comparison, path: Path) -> Path:
-    """Log-scale worst joint's mean |e| after Ts against trial, one line per law."""
-    from .plots import plt
+    """:func:`comparison_figure` written to ``path`` (PNG)."""
+    from .plots import save_figure
 
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    return save_figure(comparison_figure(comparison), path)
+
+
+def comparison_figure(comparison: Comparison) -> Figure:
+    """Log-scale worst joint's mean |e| after Ts [rad] against trial, one line per law (labelled by law)."""
+    from matplotlib.figure import Figure
+
+    from .plots import _margins
+
+    fig = Figure(figsize=(7, 4.2))
+    ax = fig.subplots()
     for c, o in enumerate(comparison.outcomes):
         if not o.mae_after_ts:
             continue
@@ -325,10 +350,8 @@ def plot_comparison(comparison: Comparison, path: Path) -> Path:
     ax.set_title(f"Laws compared on {comparison.setup.get('robot')} (same reference and initial states)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _margins(fig)
+    return fig
 
 
 def comparison_section(comparison: Comparison) -> str:

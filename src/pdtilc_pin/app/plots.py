@@ -1,20 +1,43 @@
-"""PNG figures of a learning run, shaped like the paper's Figures 3–11 (matplotlib, Agg)."""
+"""Figures of a learning run, shaped like the paper's Figures 3–11 (matplotlib).
+
+One implementation for both users: each ``*_figure`` function builds a
+:class:`matplotlib.figure.Figure` (no pyplot: nothing global is touched, the caller's backend
+is left as it is), which :class:`~pdtilc_pin.results.ILCResult`'s ``plot_*`` methods return to a
+Python user and the ``plot_*`` functions below write as PNG for the CLI (Agg, through the
+figure's own canvas). Margins are fixed in inches (:func:`_margins`) instead of matplotlib's
+tight layout, which drew every figure once more to measure it (measured with cProfile on
+``pdtilc paper``: 1.7 s of the figures' 4.2 s); lines are drawn from at most
+:data:`MAX_POINTS` samples.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
+from ..results import ILCResult
 
-from ..results import ILCResult  # noqa: E402
+__all__ = [
+    "control_figure",
+    "error_log_figure",
+    "mae_figure",
+    "plot_control",
+    "plot_error_log",
+    "plot_mae",
+    "plot_settling",
+    "plot_tracking",
+    "save_figure",
+    "settling_figure",
+    "tracking_figure",
+    "write_figures",
+]
 
-__all__ = ["plot_control", "plot_error_log", "plot_mae", "plot_settling", "plot_tracking", "write_figures"]
+DPI = 110
+"""Resolution of the written PNGs [dots per inch]."""
 
 
 MAX_POINTS = 4000
@@ -36,19 +59,38 @@ def _joint_label(result: ILCResult, j: int) -> str:
     return names[j] if j < len(names) else f"joint {j + 1}"
 
 
-def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: str) -> Path:
-    """Each joint against its reference, one row per trial (paper Figs. 3–7, 10)."""
-    trials = [k for k in trials if 1 <= k <= len(result)]
+def _margins(fig: Figure, *, top: float = 0.45, left: float = 0.8, bottom: float = 0.55, right: float = 0.2) -> None:
+    """Fixed margins [in] around the axes (room for the title, tick and axis labels)."""
+    w, h = fig.get_size_inches()
+    fig.subplots_adjust(left=left / w, right=1.0 - right / w, bottom=bottom / h, top=1.0 - top / h)
+
+
+def _title_top(title: str) -> float:
+    """The top margin [in] a title of this many lines needs."""
+    return 0.25 + 0.22 * (title.count("\n") + 1)
+
+
+def save_figure(fig: Figure, path: Path) -> Path:
+    """Write ``fig`` as a PNG at :data:`DPI` (Agg) and return the path."""
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+def tracking_figure(result: ILCResult, trials: Sequence[int] | None = None, title: str | None = None) -> Figure:
+    """Each joint against its reference, one row per trial (paper Figs. 3–7, 10); default: the last trial.
+
+    Per axes: the reference q_d = q − e (dashed, label "reference"), the joint q (label "joint"),
+    both [rad] against t [s], and Ts (dotted).
+    """
+    trials = [len(result)] if trials is None else [k for k in trials if 1 <= k <= len(result)]
+    if not trials:
+        raise ValueError(f"no trial to draw: the run has trials 1..{len(result)}")
+    title = title if title is not None else f"tracking at trial{'s' if len(trials) > 1 else ''} {trials}"
     n = result.trials[0].q.shape[1]
     cols = min(n, 4)
     rows_per_trial = int(np.ceil(n / cols))
-    fig, axes = plt.subplots(
-        len(trials) * rows_per_trial,
-        cols,
-        figsize=(4.2 * cols, 2.3 * len(trials) * rows_per_trial),
-        squeeze=False,
-        sharex=True,
-    )
+    fig = Figure(figsize=(4.2 * cols, 2.3 * len(trials) * rows_per_trial))
+    axes = fig.subplots(len(trials) * rows_per_trial, cols, squeeze=False, sharex=True)
     ts = result.surface.Ts
     for r, k in enumerate(trials):
         trial = result.trials[k - 1]
@@ -71,10 +113,14 @@ def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: s
         ax.set_xlabel("t [s]")
     axes[0][0].legend(fontsize=7, loc="upper right")
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _margins(fig, top=_title_top(title) + 0.1)
+    fig.subplots_adjust(hspace=0.5, wspace=0.3)
+    return fig
+
+
+def plot_tracking(result: ILCResult, trials: Sequence[int], path: Path, title: str) -> Path:
+    """:func:`tracking_figure` written to ``path`` (PNG)."""
+    return save_figure(tracking_figure(result, trials, title), path)
 
 
 def plot_mae(
@@ -83,13 +129,23 @@ def plot_mae(
     threshold: float | None = None,
     threshold_label: str | None = None,
 ) -> Path:
-    """Mean |e| after Ts against trial, log scale, per joint and run (paper Figs. 8, 11).
+    """:func:`mae_figure` written to ``path`` (PNG)."""
+    return save_figure(mae_figure(results, threshold, threshold_label), path)
+
+
+def mae_figure(
+    results: Mapping[str, ILCResult],
+    threshold: float | None = None,
+    threshold_label: str | None = None,
+) -> Figure:
+    """Mean |e| after Ts [rad] against trial, log scale, per joint and run (paper Figs. 8, 11).
 
     Runs are told apart by colour, line style and filled/hollow markers, and drawn a little
     apart along the trial axis, so that a run lying on another (Case 1 and Case 2 often do)
     stays visible; the title says when two runs coincide.
     """
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig = Figure(figsize=(7, 4.2))
+    ax = fig.subplots()
     markers = "os^vD<>ph"
     runs = list(results.items())
     width = 0.08 * (len(runs) - 1)
@@ -130,10 +186,8 @@ def plot_mae(
     ax.set_title(title, fontsize=10 if same else None)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _margins(fig, top=_title_top(title))
+    return fig
 
 
 CONTROL_ZOOM_S = 0.5
@@ -148,9 +202,28 @@ def plot_control(
     limits: Sequence[float] | None = None,
     limits_label: str = "limit",
 ) -> Path:
-    """Applied torque at trial k (paper Fig. 9), with optional bounds ±limits[j] per joint (in the legend)."""
+    """:func:`control_figure` written to ``path`` (PNG)."""
+    return save_figure(control_figure(result, k, title, limits, limits_label), path)
+
+
+def control_figure(
+    result: ILCResult,
+    k: int | None = None,
+    title: str | None = None,
+    limits: Sequence[float] | None = None,
+    limits_label: str = "limit",
+) -> Figure:
+    """Applied torque u [N·m] against t [s] at trial k (default the last; paper Fig. 9), one line per joint.
+
+    Optional bounds ±limits[j] per joint (in the legend).
+    """
+    k = len(result) if k is None else k
+    if not 1 <= k <= len(result):
+        raise ValueError(f"trial {k!r} is not in the run (trials 1..{len(result)})")
+    title = title if title is not None else f"control input at trial {k}"
     trial = result.trials[k - 1]
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig = Figure(figsize=(7, 4.2))
+    ax = fig.subplots()
     sl = _thin(len(trial.t))
     for j in range(trial.u.shape[1]):
         ax.plot(trial.t[sl], trial.u[sl, j], lw=1.0, label=f"u{j + 1} ({_joint_label(result, j)})")
@@ -171,15 +244,19 @@ def plot_control(
     ax.set_title(title + subtitle, fontsize=10 if subtitle else None)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _margins(fig, top=_title_top(title + subtitle))
+    return fig
 
 
 def plot_settling(result: ILCResult, path: Path, title: str) -> Path:
+    """:func:`settling_figure` written to ``path`` (PNG)."""
+    return save_figure(settling_figure(result, title), path)
+
+
+def settling_figure(result: ILCResult, title: str = "settling, measured and on S ≡ 0") -> Figure:
     """Measured settling time against that of the exact surface dynamics S ≡ 0 (same e(0), ė(0)), per trial, joint."""
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig = Figure(figsize=(7, 4.2))
+    ax = fig.subplots()
     k = np.arange(1, len(result) + 1)
     measured, bound = result.settling_time, result.settling_bound
     for j in range(measured.shape[1]):
@@ -193,16 +270,22 @@ def plot_settling(result: ILCResult, path: Path, title: str) -> Path:
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _margins(fig, top=_title_top(title))
+    return fig
 
 
 def plot_error_log(result: ILCResult, trials: Sequence[int], path: Path, title: str) -> Path:
-    """Worst joint's |e(t)| against t, log scale, one line per trial: convergence before Ts."""
-    trials = [k for k in trials if 1 <= k <= len(result)]
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    """:func:`error_log_figure` written to ``path`` (PNG)."""
+    return save_figure(error_log_figure(result, trials, title), path)
+
+
+def error_log_figure(
+    result: ILCResult, trials: Sequence[int] | None = None, title: str = "|e(t)|, log scale"
+) -> Figure:
+    """Worst joint's |e(t)| [rad] against t [s], log scale, one line per trial (default all): convergence before Ts."""
+    trials = list(range(1, len(result) + 1)) if trials is None else [k for k in trials if 1 <= k <= len(result)]
+    fig = Figure(figsize=(7, 4.2))
+    ax = fig.subplots()
     for c, k in enumerate(trials):
         trial = result.trials[k - 1]
         sl = _thin(len(trial.t))
@@ -216,10 +299,8 @@ def plot_error_log(result: ILCResult, trials: Sequence[int], path: Path, title: 
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    _margins(fig, top=_title_top(title))
+    return fig
 
 
 def write_figures(

@@ -40,6 +40,7 @@ from ..sim import PlantSettings
 from .compare import ablation_label, config_for, law_runs
 from .config import ExperimentConfig
 from .experiment import build_experiment, run_built
+from .parallel import parallel_map
 from .report import bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
 __all__ = ["CONVERGED_TOL", "SCENARIOS", "RobustnessRow", "robustness_table", "run_robustness", "write_robustness"]
@@ -132,14 +133,25 @@ def run_robustness(
     """Run every scenario × law (default: every registered law, each with its ablations) and return the cells."""
     names = tuple(laws) if laws else tuple(LAWS)
     peak, mass = peak_inverse_dynamics(config)
-    rows = []
-    for scenario in scenarios:
-        for name, change in law_runs(names, ablations=ablations):
-            cfg = config_for(config, name, change).with_overrides(**scenario.change(peak, mass))
-            rows.append(_cell(scenario.name, name, cfg, ablation_label(name, change) if change else None))
-            if progress is not None:
-                progress(_line(rows[-1]))
-    return rows
+    cells = [
+        (
+            scenario.name,
+            name,
+            config_for(config, name, change).with_overrides(**scenario.change(peak, mass)),
+            ablation_label(name, change) if change else None,
+        )
+        for scenario in scenarios
+        for name, change in law_runs(names, ablations=ablations)
+    ]
+
+    def one(cell: tuple[str, str, ExperimentConfig, str | None]) -> RobustnessRow:
+        row = _cell(*cell)
+        if progress is not None:
+            progress(_line(row))
+        return row
+
+    # The cells share nothing: they overlap on the cores (app/parallel.py), the rows are in order.
+    return parallel_map(one, cells)
 
 
 def _cell(scenario: str, law: str, cfg: ExperimentConfig, label: str | None = None) -> RobustnessRow:

@@ -107,9 +107,11 @@ def model_residual(robot: Robot, data: Any, trial: Trial, *, full: bool = True, 
         for i, (q, v) in enumerate(zip(qs, vs)):
             target[i] -= pin.rnea(model, data, q, v, qdd[i])
     else:
+        lower = np.tril_indices(model.nv, -1)  # crba fills the upper triangle; mirror it
         for i, q in enumerate(qs):
-            m = pin.crba(model, data, q)
-            target[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+            m = np.array(pin.crba(model, data, q))
+            m[lower] = m.T[lower]
+            target[i] -= m @ eddot[i]
     return target
 
 

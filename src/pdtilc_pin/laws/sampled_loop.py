@@ -23,6 +23,7 @@ so for every g there is an |e| below which some a leaves the stable region (:fun
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -73,13 +74,24 @@ def _check(g: float, a: float, d: int, mu_a: float, beta: float) -> None:
 def loop_polynomial(g: float, a: float, d: int = 0, mu_a: float = 0.0, beta: float = 1.0) -> np.ndarray:
     """Coefficients (highest power first) of P(z) in the module docstring."""
     _check(g, a, d, mu_a, beta)
+    # np.convolve is np.polymul without its poly1d wrapping (no leading coefficient here is 0), and
+    # _add is np.polyadd: the same floating-point operations, a tenth of the Python overhead.
     zm1 = np.array([1.0, -1.0])  # z − 1
     filt = np.array([1.0, beta - 1.0])  # z − 1 + β
-    first = np.polymul(np.polymul(np.polymul(zm1, zm1), filt), np.r_[1.0, np.zeros(d)])
+    first = np.convolve(np.convolve(np.convolve(zm1, zm1), filt), np.r_[1.0, np.zeros(d)])
     surface = np.array([1.0 + 0.5 * a, -1.0 + 0.5 * a])  # (z − 1) + (a/2)(z + 1)
-    second = g * np.polymul(surface, filt)
-    third = mu_a * np.polymul(zm1, np.polyadd(beta * zm1, a * filt))
-    return np.asarray(np.polyadd(np.polyadd(first, second), third), dtype=float)
+    second = g * np.convolve(surface, filt)
+    third = mu_a * np.convolve(zm1, beta * zm1 + a * filt)
+    return _add(_add(first, second), third)
+
+
+def _add(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """np.polyadd of two coefficient arrays (highest power first)."""
+    if len(p) < len(q):
+        p, q = q, p
+    out = p.copy()
+    out[len(p) - len(q) :] += q
+    return out
 
 
 def max_root(g: float, a: float, d: int = 0, mu_a: float = 0.0, beta: float = 1.0) -> float:
@@ -118,8 +130,13 @@ def loop_gain_bound(a: float, d: int = 0, mu_a: float = 0.0, beta: float = 1.0, 
     return lo
 
 
+@functools.lru_cache(maxsize=256)
 def worst_bound(a_max: float, d: int = 0, mu_a: float = 0.0, beta: float = 1.0) -> float:
-    """The least over a in (0, a_max] of :func:`loop_gain_bound` (a log grid and a_max itself)."""
+    """The least over a in (0, a_max] of :func:`loop_gain_bound` (a log grid and a_max itself).
+
+    A pure function of its four numbers, kept per process (about 10⁴ root findings a call; every
+    law and scenario of a comparison with the same period and delay asks for the same bound).
+    """
     grid = np.geomspace(a_max * 1e-3, a_max, _A_GRID)
     return min(loop_gain_bound(float(a), d, mu_a, beta) for a in grid)
 

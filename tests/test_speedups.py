@@ -1,0 +1,54 @@
+"""The faster forms of two hot loops compute the former expressions bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+import pdtilc_pin as p
+from pdtilc_pin.laws.realisable import model_residual
+from pdtilc_pin.laws.sampled_loop import loop_polynomial
+
+
+def _polymul_form(g, a, d, mu_a, beta):
+    """loop_polynomial as it was written with np.polymul / np.polyadd."""
+    zm1 = np.array([1.0, -1.0])
+    filt = np.array([1.0, beta - 1.0])
+    first = np.polymul(np.polymul(np.polymul(zm1, zm1), filt), np.r_[1.0, np.zeros(d)])
+    surface = np.array([1.0 + 0.5 * a, -1.0 + 0.5 * a])
+    second = g * np.polymul(surface, filt)
+    third = mu_a * np.polymul(zm1, np.polyadd(beta * zm1, a * filt))
+    return np.asarray(np.polyadd(np.polyadd(first, second), third), dtype=float)
+
+
+def test_loop_polynomial_is_the_polymul_form():
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        g, a, mu_a, beta = rng.uniform(0, 3), rng.uniform(0, 2), rng.uniform(0, 1.5), rng.uniform(0.01, 1)
+        d = int(rng.integers(0, 5))
+        np.testing.assert_array_equal(loop_polynomial(g, a, d, mu_a, beta), _polymul_form(g, a, d, mu_a, beta))
+    np.testing.assert_array_equal(loop_polynomial(0.0, 0.3, 0, 0.0, 1.0), _polymul_form(0.0, 0.3, 0, 0.0, 1.0))
+
+
+def test_model_residual_mirror_is_the_triu_form():
+    robot = p.load_robot("two_link")
+    result = p.run_ilc(
+        robot,
+        p.SinusoidReference.paper(),
+        p.PredefinedTimeSurface.paper(Ts=0.4),
+        p.PDTypeILC.paper(),
+        trials=1,
+        duration=0.5,
+        seed=0,
+    )
+    trial = result.trials[0]
+    data = robot.model.createData()
+    got = model_residual(robot, data, trial, full=False, shift=1)
+    dt = float(trial.t[1] - trial.t[0])
+    idx = np.minimum(np.arange(len(trial.t)) + 1, len(trial.t) - 1)
+    eddot = np.gradient(trial.edot, dt, axis=0)[idx]
+    want = np.array(trial.u, dtype=float)
+    for i, q in enumerate(trial.q[idx]):
+        m = pin.crba(robot.model, data, q)
+        want[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
+    np.testing.assert_array_equal(got, want)
