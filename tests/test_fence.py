@@ -32,11 +32,22 @@ def _imports(path: Path) -> set[str]:
     return {n for n in names if n.startswith("pdtilc_pin")}
 
 
+# The one allowed core → app import: ILCResult.plot_* reach the figures of app/plots.py (one
+# implementation for the CLI and Python users; matplotlib is app-side), inside the methods only,
+# so importing the core imports neither the app nor matplotlib (test_plot_import_is_lazy).
+_FIGURES = ("tracking_figure", "mae_figure", "control_figure")
+ALLOWED = {"results.py": {"pdtilc_pin.app.plots", *(f"pdtilc_pin.app.plots.{f}" for f in _FIGURES)}}
+
+
 def test_core_never_imports_the_app():
     core_files = [p for p in PACKAGE.rglob("*.py") if "app" not in p.relative_to(PACKAGE).parts]
     assert len(core_files) > 10
     offenders = {
-        str(p.relative_to(PACKAGE)): sorted(n for n in _imports(p) if n.startswith("pdtilc_pin.app"))
+        str(p.relative_to(PACKAGE)): sorted(
+            n
+            for n in _imports(p)
+            if n.startswith("pdtilc_pin.app") and n not in ALLOWED.get(str(p.relative_to(PACKAGE)), ())
+        )
         for p in core_files
     }
     offenders = {k: v for k, v in offenders.items() if v}
@@ -46,3 +57,23 @@ def test_core_never_imports_the_app():
 def test_the_app_does_import_the_core():
     # The check above would pass vacuously if the resolver saw no import at all.
     assert "pdtilc_pin.results" in _imports(PACKAGE / "app" / "report.py")
+
+
+def test_plot_import_is_lazy():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, pdtilc_pin, pdtilc_pin.results; "
+        "print(sorted(m for m in sys.modules if m.startswith(('matplotlib', 'pdtilc_pin.app'))))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]", out
+
+
+def test_the_allowed_import_is_only_inside_functions():
+    import ast
+
+    tree = ast.parse((PACKAGE / "results.py").read_text(encoding="utf-8"))
+    top = [n for n in tree.body if isinstance(n, ast.ImportFrom) and n.module and "app" in n.module]
+    assert top == []

@@ -39,6 +39,8 @@ def _violations(contract: dict) -> list[str]:
     prefix = [f"{c}." for c in contract.get("containers", [])] or [""]
     layers = [[prefix[0] + s.strip() for s in layer.split("|")] for layer in contract["layers"]]
     bad = []
+    # import-linter's exceptions ("a -> b"), each explained in pyproject.toml
+    ignored = [tuple(x.strip() for x in rule.split("->")) for rule in contract.get("ignored_imports", [])]
     for module, path in MODULES.items():
         mine = _layer_of(module, layers)
         if mine is None:
@@ -47,7 +49,8 @@ def _violations(contract: dict) -> list[str]:
             theirs = _layer_of(target, layers)
             if theirs is None or theirs[1] == mine[1]:
                 continue
-            if theirs[0] <= mine[0]:
+            allowed = any(module == a and (target == b or target.startswith(b + ".")) for a, b in ignored)
+            if theirs[0] <= mine[0] and not allowed:
                 bad.append(f"{module} -> {target}")
     return sorted(bad)
 

@@ -3,12 +3,20 @@
 Folder layout written by :meth:`ILCResult.save`:
 
 - ``trials.npz``: arrays ``trial{k}_{name}`` for k = 1..K and each name in
-  :attr:`Trial.ARRAYS` (float64, bit-exact);
-- ``metrics.json``: ``{"format": 1, "meta": {...}, "trials": [{"trial": k, ...}, ...]}``
+  :attr:`Trial.ARRAYS`, float64 and bit-exact, each stored losslessly compressed (``"arrays":
+  "delta5-zz-shuffle-zlib"``, :func:`encode_array`): the 64-bit patterns of each column,
+  differenced 5 times along time as integers (exact, modulo 2⁶⁴), zigzag-mapped, split
+  into byte planes and deflated. A 10-trial 20 s run of the paper's arm: 28.8 MB raw,
+  7.7 MB so (benchmarks/storage.json). Plus ``reference_{field}``: a user reference's samples
+  (times, positions, velocities, accelerations), which ``meta.reference`` then names instead of
+  holding them (``"@npz"``), so that ``metrics.json`` stays a few kB.
+- ``metrics.json``: ``{"format": 2, "arrays": ..., "meta": {...}, "trials": [{"trial": k, ...}, ...]}``
   with the per-trial metric dicts under the names of :class:`TrialMetrics`.
 
-A checkpoint (:meth:`ILCResult.save_trials_from`) has ``"layout": "per-trial"`` in
-``metrics.json`` and one ``trial{k}.npz`` per trial instead of ``trials.npz``.
+Format 1 (raw float64 arrays, samples in the JSON) is still read. A checkpoint
+(:meth:`ILCResult.save_trials_from`) has ``"layout": "per-trial"`` in ``metrics.json`` and one
+``trial{k}.npz`` per trial instead of ``trials.npz``, raw (a checkpoint is written after every
+trial, where compressing would cost more than the trial).
 Saves are atomic (see :mod:`pdtilc_pin.storage`) and :meth:`ILCResult.load` checks
 every file against the format before returning.
 """
@@ -17,13 +25,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import zipfile
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,9 +44,59 @@ from .references import describe_reference, reference_from_dict
 from .surface import PredefinedTimeSurface
 from .trial import Trial
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 __all__ = ["ILCResult", "saved_reference"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READ_FORMATS = (1, 2)
+CODEC = "delta5-zz-shuffle-zlib"
+"""The lossless array encoding of ``trials.npz`` (:func:`encode_array`); ``"raw"``: plain float64."""
+_DELTA_ORDER = 5  # measured on the paper's run: order 4 8.3 MB, 5 7.7 MB, 6 7.6 MB (zlib level 6)
+_ZLIB_LEVEL = 6
+_REFERENCE_FIELDS = ("times", "positions", "velocities", "accelerations")
+
+
+def encode_array(a: np.ndarray) -> np.ndarray:
+    """float64 array (samples × …) → uint8 bytes; :func:`decode_array` gives it back bit for bit.
+
+    Per column c (the array as samples × columns, column-major): the 64-bit patterns b_i as
+    int64, differenced ``_DELTA_ORDER`` times, d = Δ⁵b (wrapping modulo 2⁶⁴, so exactly
+    invertible by 5 cumulative sums), zigzag z = (d << 1) ^ (d >> 63) (small |d| → small z),
+    the 8 byte planes of z one after another, deflated (zlib).
+    """
+    a = np.asarray(a, dtype=np.float64)
+    x = np.ascontiguousarray(a.reshape(a.shape[0], -1).T).view(np.int64) if a.ndim else a.reshape(1, 1).view(np.int64)
+    d = x.copy()
+    for _ in range(_DELTA_ORDER):
+        d[:, 1:] = d[:, 1:] - d[:, :-1]
+    z = ((d << 1) ^ (d >> 63)).view(np.uint64)
+    planes = np.ascontiguousarray(z.reshape(-1).view(np.uint8).reshape(-1, 8).T)
+    return np.frombuffer(zlib.compress(planes.tobytes(), _ZLIB_LEVEL), dtype=np.uint8)
+
+
+def decode_array(blob: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """The float64 array of ``shape`` that :func:`encode_array` turned into ``blob``.
+
+    Raises:
+        ValueError: the blob does not inflate to exactly the bytes of ``shape`` (it is never
+            inflated past them: a small blob cannot claim gigabytes).
+
+    """
+    size = 8 * math.prod(shape)
+    inflater = zlib.decompressobj()
+    raw = inflater.decompress(np.asarray(blob, dtype=np.uint8).tobytes(), size)
+    if len(raw) != size or inflater.unconsumed_tail or not inflater.eof:
+        raise ValueError(f"it does not inflate to the {size} bytes of shape {shape}")
+    rows = shape[0] if shape else 1
+    cols = size // 8 // rows if rows else 0
+    planes = np.frombuffer(raw, dtype=np.uint8).reshape(8, -1)
+    z = np.ascontiguousarray(planes.T).view(np.uint64).reshape(cols, rows)
+    d = (z >> np.uint64(1)).view(np.int64) ^ -(z & np.uint64(1)).view(np.int64)
+    for _ in range(_DELTA_ORDER):
+        d = np.cumsum(d, axis=1, dtype=np.int64)
+    return np.ascontiguousarray(d.view(np.float64).T).reshape(shape)
 
 
 def _describe(obj: object) -> object:
@@ -180,6 +240,38 @@ class ILCResult:
         """trials: max ρ((I − M⁻¹·H2)⁻¹) along each trial."""
         return self._stack("rho_max")
 
+    # -- figures (matplotlib, imported only when one is asked for) --------------------
+    # The one implementation is app-side (app/plots.py, also the CLI's PNGs); these methods reach it
+    # lazily: the one core → app import, allowed by name in tests/test_fence.py and pyproject.toml.
+    def plot_tracking(self, trials: Sequence[int] | None = None, *, title: str | None = None) -> Figure:
+        """Each joint q [rad] against its reference q_d = q − e, one row per trial (default: the last).
+
+        Returns a :class:`matplotlib.figure.Figure` (lines labelled "reference" and "joint" per
+        axes); ``fig.savefig("tracking.png")`` writes it.
+        """
+        from .app.plots import tracking_figure
+
+        return tracking_figure(self, trials, title)
+
+    def plot_error(self, *, label: str = "run", threshold: float | None = None) -> Figure:
+        """Mean |e| over [Ts, T] [rad] against trial k, log scale, one line per joint ("<label>: <joint>").
+
+        The line of joint j has x = 1..K and y = :attr:`mae_after_ts`[:, j]; ``threshold`` adds a
+        horizontal line.
+        """
+        from .app.plots import mae_figure
+
+        return mae_figure({label: self}, threshold)
+
+    def plot_torque(self, trial: int | None = None, *, limits: Sequence[float] | None = None) -> Figure:
+        """Applied torque u [N·m] against t [s] at ``trial`` (default: the last), one line per joint.
+
+        ``limits``: ±limits[j] per joint, dotted, in the legend.
+        """
+        from .app.plots import control_figure
+
+        return control_figure(self, trial, None, limits)
+
     # -- persistence -----------------------------------------------------------------
     def _metrics_doc(self, layout: str) -> dict[str, Any]:
         doc: dict[str, Any] = {"format": FORMAT_VERSION, "meta": self.meta}
@@ -207,11 +299,25 @@ class ILCResult:
             raise OutputFolderError(f"cannot create the folder {str(folder.parent)!r}: {err}") from err
         try:
             with storage.staged_folder(folder) as staging:
-                # Uncompressed: float64 trajectories barely compress (29 MB → 23 MB) and zlib costs seconds.
-                arrays = self._arrays(range(1, len(self) + 1))
+                # Plain zlib barely compresses float64 trajectories (29 MB → 23 MB); encode_array's
+                # time differences first make them 7.7 MB, losslessly.
+                plain = self._arrays(range(1, len(self) + 1))
+                # zlib releases the GIL: the arrays are encoded on every core.
+                with ThreadPoolExecutor(max_workers=min(len(plain), os.cpu_count() or 1) or 1) as pool:
+                    arrays = dict(zip(plain, pool.map(encode_array, plain.values())))
+                doc_dict = self._metrics_doc(LAYOUT_SINGLE)
+                doc_dict["arrays"] = CODEC
+                reference = doc_dict["meta"].get("reference")
+                if isinstance(reference, dict) and reference.get("type") == "sampled":
+                    moved = dict(reference)
+                    for name in _REFERENCE_FIELDS:
+                        if isinstance(moved.get(name), list):
+                            arrays[f"reference_{name}"] = encode_array(np.asarray(moved[name], dtype=float))
+                            moved[name] = "@npz"
+                    doc_dict["meta"] = {**doc_dict["meta"], "reference": moved}
                 storage.atomic_write(staging / NPZ_NAME, partial(_savez, arrays=arrays))
                 storage.fault_point("save-npz")
-                doc = json.dumps(self._metrics_doc(LAYOUT_SINGLE), indent=2) + "\n"
+                doc = json.dumps(doc_dict, indent=2) + "\n"
                 storage.atomic_write(staging / METRICS_NAME, doc)
                 storage.replace_folder(staging, folder)
         except OSError as err:
@@ -261,16 +367,24 @@ class ILCResult:
         _check_size(len(entries), samples, n, metrics_path)
         result = cls(meta=meta)
         layout = doc.get("layout", LAYOUT_SINGLE)
+        codec = doc.get("arrays", "raw")
+        if codec not in ("raw", CODEC) or (codec == CODEC and layout != LAYOUT_SINGLE):
+            raise ResultFormatError(
+                f"{metrics_path}: arrays {codec!r} is unknown for layout {layout!r}; this version reads 'raw' "
+                f"and {CODEC!r} (layout {LAYOUT_SINGLE!r})"
+            )
         if layout == LAYOUT_SINGLE:
             with _open_npz(folder / NPZ_NAME) as npz:
-                found = _trial_numbers(npz.files, folder / NPZ_NAME)
+                names = [f for f in npz.files if not f.startswith("reference_")]
+                _restore_reference(meta, npz, folder / NPZ_NAME)
+                found = _trial_numbers(names, folder / NPZ_NAME)
                 if found != set(range(1, len(entries) + 1)):
                     raise ResultFormatError(
                         f"{folder / NPZ_NAME} holds trials {_ranges(found)} but {metrics_path} lists "
                         f"{len(entries)} trial(s): the two files do not belong together"
                     )
                 for k, entry in enumerate(entries, start=1):
-                    trial = _read_trial(npz, k, n, samples, folder / NPZ_NAME)
+                    trial = _read_trial(npz, k, n, samples, folder / NPZ_NAME, encoded=codec == CODEC)
                     result.append(trial, _read_metrics_entry(entry, k, n, metrics_path))
         elif layout == LAYOUT_PER_TRIAL:
             for k, entry in enumerate(entries, start=1):
@@ -328,8 +442,10 @@ def _read_metrics(path: Path) -> dict[str, Any]:
         ) from None
     if not isinstance(doc, dict):
         raise ResultFormatError(f"{path} must hold a JSON object with format, meta and trials; got a {_kind(doc)}")
-    if doc.get("format") != FORMAT_VERSION:
-        raise ResultFormatError(f"{path} has format {doc.get('format')!r}; this version reads format {FORMAT_VERSION}")
+    if doc.get("format") not in READ_FORMATS:
+        raise ResultFormatError(
+            f"{path} has format {doc.get('format')!r}; this version reads formats {', '.join(map(str, READ_FORMATS))}"
+        )
     for key, kind in (("meta", dict), ("trials", list)):
         if key not in doc:
             raise ResultFormatError(f"{path} lacks the field {key!r} (it has {sorted(doc)})")
@@ -396,14 +512,51 @@ def _ranges(ks: set[int]) -> str:
     return f"{min(ks)}..{max(ks)} ({len(ks)})" if ks else "none"
 
 
-def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path) -> Trial:
+def _restore_reference(meta: dict[str, Any], npz: Any, path: Path) -> None:
+    """Put a user reference's samples, saved in the npz (``"@npz"``), back into ``meta`` as lists."""
+    reference = meta.get("reference")
+    if not isinstance(reference, dict):
+        return
+    for name in _REFERENCE_FIELDS:
+        if reference.get(name) != "@npz":
+            continue
+        key = f"reference_{name}"
+        if key not in npz.files:
+            raise ResultFormatError(f"{path} lacks the array {key!r} that metrics.json's meta.reference names")
+        blob = npz[key]
+        if blob.dtype != np.uint8 or blob.ndim != 1:
+            raise ResultFormatError(f"{path}: {key!r} must be encoded bytes (uint8), got {blob.dtype} {blob.shape}")
+        samples = int(round(meta["duration"] / meta["dt"])) + 1
+        n = len(meta["joint_names"])
+        shape = (samples,) if name == "times" else (samples, n)
+        try:
+            reference[name] = decode_array(blob, shape).tolist()
+        except ValueError as err:
+            raise ResultFormatError(f"{path}: {key!r} is not an encoded array of shape {shape}: {err}") from err
+
+
+def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path, *, encoded: bool = False) -> Trial:
     shapes = _trial_shapes(samples, n)
     arrays = {}
     for name in Trial.ARRAYS:
         key = f"trial{k}_{name}"
         try:
-            _check_header(npz, key, shapes[name], path, f"{samples} samples of {n} joints, from meta")
-            arr = npz[key]
+            if encoded:
+                blob = npz[key]
+                if blob.dtype != np.uint8 or blob.ndim != 1:
+                    raise ResultFormatError(
+                        f"{path}: array {key!r} must be encoded bytes (uint8, {CODEC}), got {blob.dtype} {blob.shape}"
+                    )
+                try:
+                    arr = decode_array(blob, shapes[name])
+                except ValueError as err:
+                    raise ResultFormatError(
+                        f"{path}: array {key!r} is not an encoded array of shape {shapes[name]} "
+                        f"({samples} samples of {n} joints, from meta): {err}"
+                    ) from err
+            else:
+                _check_header(npz, key, shapes[name], path, f"{samples} samples of {n} joints, from meta")
+                arr = npz[key]
         except KeyError:
             raise ResultFormatError(f"{path} lacks the array {key!r} of trial {k}") from None
         except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
