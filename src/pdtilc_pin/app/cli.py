@@ -30,7 +30,7 @@ from .paper import (
     identical_x0_run,
     run_paper_case,
 )
-from .parallel import parallel_map
+from .parallel import parallel_map, worker_count
 from .plots import write_figures
 from .report import console_table, write_report
 
@@ -111,11 +111,12 @@ def _paper(args: argparse.Namespace) -> int:
 
     for case, result in zip(cases, parallel_map(run_case, cases)):
         label = f"Case {case}"
-        result.save(out / f"case{case}")
         runs[label] = result
         print(f"\n{label} (λ = {_lam_label(args.lam)}, T = {args.duration:g} s)\n{console_table(result)}\n")
 
-    # The sections' runs share nothing with each other: they overlap on the cores (app/parallel.py).
+    # The sections' runs share nothing with each other: they overlap on the cores (app/parallel.py),
+    # all at once (the GIL-free kernel of one fills the gaps of another's Python), the longest first;
+    # the cases are saved (compressed; zlib frees the GIL too) meanwhile.
     jobs: dict[str, Callable[[], Any]] = {}
     if not args.no_compare and 1 in cases:
         jobs["compare"] = lambda: _paper_comparison(args, out)
@@ -124,7 +125,10 @@ def _paper(args: argparse.Namespace) -> int:
         jobs["digital"] = lambda: _digital_section(args)
     if "Case 1" in runs and len(runs["Case 1"]) >= 2:
         jobs["identical"] = lambda: identical_x0_run(runs["Case 1"])
-    done = dict(zip(jobs, parallel_map(lambda job: job(), list(jobs.values()))))
+    for case in cases:
+        jobs[f"save {case}"] = lambda case=case: runs[f"Case {case}"].save(out / f"case{case}")
+    workers = 1 if worker_count() == 1 else len(jobs)  # PDTILC_WORKERS=1: the serial loop
+    done = dict(zip(jobs, parallel_map(lambda job: job(), list(jobs.values()), workers=workers)))
     sections: list[tuple[str, str]] = []
     if "compare" in done:
         sections.append(("Against classic ILC and computed torque", done["compare"]))
