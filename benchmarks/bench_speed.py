@@ -337,7 +337,8 @@ def readme_block(report: dict) -> str:
     wall = paper.get("cli_wall_s")
     lines += [
         "",
-        "- `pdtilc paper` (both cases, 20 trials of 20 s, figures and report): "
+        "- `pdtilc paper --no-sensitivity --out DIR` (both cases, 20 trials of 20 s, the comparison, figures and "
+        "report; no sensitivity runs, no digital section, no HTML): "
         + (f"{wall:.1f} s wall; " if wall is not None and wall == wall else "")
         + f"the 20 trials alone {paper['simulation_s']:.2f} s (on the numpy engine ≈ {numpy_paper:.0f} s).",
         f"- Peak memory of a 10-trial paper run: {paper['peak_rss_mib']:.0f} MiB resident "
