@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -126,7 +127,7 @@ def _paper(args: argparse.Namespace) -> int:
     if "Case 1" in runs and len(runs["Case 1"]) >= 2:
         jobs["identical"] = lambda: identical_x0_run(runs["Case 1"])
     for case in cases:
-        jobs[f"save {case}"] = lambda case=case: runs[f"Case {case}"].save(out / f"case{case}")
+        jobs[f"save {case}"] = functools.partial(runs[f"Case {case}"].save, out / f"case{case}")
     workers = 1 if worker_count() == 1 else len(jobs)  # PDTILC_WORKERS=1: the serial loop
     done = dict(zip(jobs, parallel_map(lambda job: job(), list(jobs.values()), workers=workers)))
     sections: list[tuple[str, str]] = []
