@@ -39,6 +39,27 @@ ROOT = Path(__file__).resolve().parents[1]
 TWO_LINK_XML = shipped_urdf("two_link").read_text(encoding="utf-8")
 
 
+def as_format_1(folder):
+    """Rewrite a saved folder in format 1 (raw float64 members): the raw reader's checks are tested on it."""
+    import json as _json
+
+    from pdtilc_pin.results import decode_array
+
+    doc = _json.loads((folder / "metrics.json").read_text())
+    if doc.get("format") == 1:
+        return folder
+    meta = doc["meta"]
+    samples, n = int(round(meta["duration"] / meta["dt"])) + 1, len(meta["joint_names"])
+    shapes = {"t": (samples,), "rho": (samples,), "x0": (2 * n,), "s0": (n,)}
+    with np.load(folder / "trials.npz") as npz:
+        arrays = {k: decode_array(npz[k], shapes.get(k.split("_", 1)[1], (samples, n))) for k in npz.files}
+    np.savez(folder / "trials.npz", **arrays)
+    doc["format"] = 1
+    doc.pop("arrays", None)
+    (folder / "metrics.json").write_text(_json.dumps(doc))
+    return folder
+
+
 # -- 7. a URDF number that does not parse is refused, never read as 0 ---------------------------------------------
 
 # (the text to replace in the shipped two_link URDF, its replacement, what the message must name)
@@ -141,7 +162,7 @@ def _copy(saved: Path, tmp_path: Path) -> Path:
     out.mkdir()
     for f in saved.iterdir():
         (out / f.name).write_bytes(f.read_bytes())
-    return out
+    return as_format_1(out)  # these tests poke raw float64 members (format 1, still read)
 
 
 def _npy_header(shape: tuple[int, ...]) -> bytes:
@@ -354,8 +375,7 @@ def test_a_non_utf8_sweep_file_exits_2(tmp_path, capsys):
 def _sweep_file(tmp_path: Path) -> Path:
     path = tmp_path / "sweep.toml"
     path.write_text(
-        '[base.robot]\nsource = "two_link"\n[base.run]\ntrials = 1\nduration = 0.1\n'
-        '[axes]\n"surface.lam" = [0.5]\n',
+        '[base.robot]\nsource = "two_link"\n[base.run]\ntrials = 1\nduration = 0.1\n[axes]\n"surface.lam" = [0.5]\n',
         encoding="utf-8",
     )
     return path

@@ -19,6 +19,27 @@ from pdtilc_pin.results import ILCResult
 TWO_LINK_XML = shipped_urdf("two_link").read_text()
 
 
+def as_format_1(folder):
+    """Rewrite a saved folder in format 1 (raw float64 members): the raw reader's checks are tested on it."""
+    import json as _json
+
+    from pdtilc_pin.results import decode_array
+
+    doc = _json.loads((folder / "metrics.json").read_text())
+    if doc.get("format") == 1:
+        return folder
+    meta = doc["meta"]
+    samples, n = int(round(meta["duration"] / meta["dt"])) + 1, len(meta["joint_names"])
+    shapes = {"t": (samples,), "rho": (samples,), "x0": (2 * n,), "s0": (n,)}
+    with np.load(folder / "trials.npz") as npz:
+        arrays = {k: decode_array(npz[k], shapes.get(k.split("_", 1)[1], (samples, n))) for k in npz.files}
+    np.savez(folder / "trials.npz", **arrays)
+    doc["format"] = 1
+    doc.pop("arrays", None)
+    (folder / "metrics.json").write_text(_json.dumps(doc))
+    return folder
+
+
 def _run(trials: int = 2, duration: float = 0.2, **kw: object) -> ILCResult:
     return p.run_ilc(
         p.load_robot("two_link"),
@@ -59,6 +80,7 @@ def _corrupt_npz_truncated(folder):
 
 def _rewrite_array(name, value_fn):
     def corrupt(folder):
+        as_format_1(folder)
         with np.load(folder / "trials.npz") as npz:
             arrays = {k: npz[k] for k in npz.files}
         arrays[name] = value_fn(arrays[name])
@@ -76,6 +98,7 @@ def _edit_json(fn):
 
 
 def _drop_trial2(folder):
+    as_format_1(folder)
     with np.load(folder / "trials.npz") as npz:
         arrays = {k: npz[k] for k in npz.files if not k.startswith("trial2_")}
     np.savez(folder / "trials.npz", **arrays)

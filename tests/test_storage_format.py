@@ -98,3 +98,42 @@ def test_unknown_formats_and_codecs_are_refused_by_name(run, tmp_path):
     path.write_text(json.dumps({**doc, "arrays": "lz4"}))
     with pytest.raises(ResultFormatError, match="arrays 'lz4' is unknown"):
         ILCResult.load(tmp_path / "run")
+
+
+def _replace_member(folder, key, data: bytes) -> None:
+    import zipfile
+
+    path = folder / "trials.npz"
+    with np.load(path) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for k, value in arrays.items():
+            if k != key:
+                with zf.open(f"{k}.npy", "w") as fh:
+                    np.lib.format.write_array(fh, value)
+        with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
+            fh.write(data)
+
+
+def _header(shape, descr="|u1"):
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": descr, "fortran_order": False, "shape": shape})
+    return buf.getvalue()
+
+
+def test_encoded_members_are_checked_by_their_header_first(run, tmp_path):
+    folder = run.save(tmp_path / "run")
+    _replace_member(folder, "trial1_q", _header((10**11,)) + b"\0" * 64)  # claims 100 GB
+    with pytest.raises(ResultFormatError, match=r"'trial1_q' holds 100000000000 encoded bytes; at most \d+"):
+        ILCResult.load(folder)
+    folder = run.save(tmp_path / "run2")
+    _replace_member(folder, "trial1_v", _header((1001, 2), "<f8") + b"\0" * 16016)  # a raw member in format 2
+    with pytest.raises(ResultFormatError, match=r"'trial1_v' must be encoded bytes \(uint8"):
+        ILCResult.load(folder)
+    folder = run.save(tmp_path / "run3")
+    blob = encode_array(run.trials[0].u)
+    _replace_member(folder, "trial1_u", _header((len(blob) - 9,)) + blob[:-9].tobytes())  # truncated stream
+    with pytest.raises(ResultFormatError, match=r"'trial1_u' is not an encoded array of shape \(1001, 2\)"):
+        ILCResult.load(folder)

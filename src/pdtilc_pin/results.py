@@ -542,11 +542,8 @@ def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path, *, encoded: 
         key = f"trial{k}_{name}"
         try:
             if encoded:
+                _check_encoded_header(npz, key, 8 * math.prod(shapes[name]), path)
                 blob = npz[key]
-                if blob.dtype != np.uint8 or blob.ndim != 1:
-                    raise ResultFormatError(
-                        f"{path}: array {key!r} must be encoded bytes (uint8, {CODEC}), got {blob.dtype} {blob.shape}"
-                    )
                 try:
                     arr = decode_array(blob, shapes[name])
                 except ValueError as err:
@@ -575,6 +572,51 @@ def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path, *, encoded: 
     if not np.all(np.diff(arrays["t"]) > 0) or arrays["t"][0] != 0.0:
         raise ResultFormatError(f"{path}: array 'trial{k}_t' must start at 0 and increase")
     return Trial(**arrays)
+
+
+def _npy_header(npz: Any, key: str, path: Path) -> tuple[tuple[int, ...], Any, int, int, str]:
+    """(shape, dtype, header length, member size, member name) of ``key``'s .npy header, read alone."""
+    names = npz.zip.namelist()
+    member = key if key in names else f"{key}.npy"
+    if member not in names:
+        raise KeyError(key)
+    info = npz.zip.getinfo(member)
+    with npz.zip.open(member) as fh:
+        try:
+            version = np.lib.format.read_magic(fh)
+        except ValueError as err:
+            raise ResultFormatError(f"{path}: member {member!r} is not a .npy array: {err}") from err
+        if version == (1, 0):
+            found, _fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        elif version in ((2, 0), (3, 0)):
+            found, _fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+        else:  # pragma: no cover - read_magic accepts only the versions above today
+            raise ResultFormatError(f"{path}: member {member!r} has .npy format version {version}, unknown")
+        header = fh.tell()
+    return tuple(found), dtype, header, info.file_size, member
+
+
+def _check_encoded_header(npz: Any, key: str, raw_bytes: int, path: Path) -> None:
+    """Refuse an encoded member that is not uint8 bytes, or longer than deflate can make ``raw_bytes``.
+
+    Read from the .npy header before the member is: a header can declare gigabytes, which numpy
+    would allocate (deflate's worst case is the input plus 5 bytes per 16 kB block plus 6).
+    """
+    found, dtype, header, size, member = _npy_header(npz, key, path)
+    bound = raw_bytes + 5 * (raw_bytes // 16383 + 1) + 6
+    if dtype != np.uint8 or len(found) != 1:
+        raise ResultFormatError(
+            f"{path}: array {key!r} must be encoded bytes (uint8, {CODEC}), got {dtype} of shape {found}"
+        )
+    if found[0] > bound:
+        raise ResultFormatError(
+            f"{path}: array {key!r} holds {found[0]} encoded bytes; at most {bound} encode {raw_bytes} bytes of float64"
+        )
+    if size != header + found[0]:
+        raise ResultFormatError(
+            f"{path}: member {member!r} holds {size} bytes; its header says {header + found[0]}: "
+            "it is truncated or padded"
+        )
 
 
 def _check_header(npz: Any, key: str, shape: tuple[int, ...], path: Path, why: str) -> None:
