@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import sys
 import textwrap
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from .. import __version__
 from ..exceptions import DisturbanceError, DivergenceError, ParameterError, PdtilcError
@@ -74,7 +75,15 @@ def _check_paper_args(args: argparse.Namespace) -> None:
 
 def _paper(args: argparse.Namespace) -> int:
     from ..learning import ProgressPrinter
-    from .paper import PAPER_MAE_CLAIM, PAPER_TORQUE_CLAIM, PaperSetup, evaluate_claims, run_paper_case
+    from .paper import (
+        PAPER_MAE_CLAIM,
+        PAPER_TORQUE_CLAIM,
+        PaperSetup,
+        evaluate_claims,
+        identical_x0_run,
+        run_paper_case,
+    )
+    from .parallel import parallel_map, worker_count
     from .plots import write_figures
     from .report import console_table, write_report
 
@@ -87,37 +96,55 @@ def _paper(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     runs: dict[str, ILCResult] = {}
     for case in cases:
-        label = f"Case {case}"
         print(
-            f"== {label}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
+            f"== Case {case}: {'with' if case == 2 else 'without'} disturbance, {args.trials} trials of "
             f"{args.duration:g} s, λ = {_lam_label(args.lam)}",
             file=sys.stderr,
         )
+
+    def run_case(case: int) -> ILCResult:
         with _keep_partial(out / f"case{case}_partial"):
-            result = run_paper_case(
+            return run_paper_case(
                 case,
                 trials=args.trials,
                 duration=args.duration,
                 lam=args.lam,
                 seed=args.seed,
-                setup=setup,
-                progress=ProgressPrinter(f"{label} "),
+                setup=PaperSetup(lam=args.lam, dt=args.dt),  # its own robot: the cases run concurrently
+                progress=ProgressPrinter(f"Case {case} "),
             )
-        result.save(out / f"case{case}")
+
+    for case, result in zip(cases, parallel_map(run_case, cases)):
+        label = f"Case {case}"
         runs[label] = result
         print(f"\n{label} (λ = {_lam_label(args.lam)}, T = {args.duration:g} s)\n{console_table(result)}\n")
 
-    sections: list[tuple[str, str]] = []
+    # The sections' runs share nothing with each other: they overlap on the cores (app/parallel.py),
+    # all at once (the GIL-free kernel of one fills the gaps of another's Python), the longest first;
+    # the cases are saved (compressed; zlib frees the GIL too) meanwhile.
+    jobs: dict[str, Callable[[], Any]] = {}
     if not args.no_compare and 1 in cases:
         _heading("Against classic ILC and computed torque: Case 1 with every registered law (--no-compare skips)")
-        sections.append(("Against classic ILC and computed torque", _paper_comparison(args, out)))
+        jobs["compare"] = lambda: _paper_comparison(args, out)
     if not args.no_sensitivity:
         _heading("Sensitivity: λ ∈ {1/7, 0.5, 0.7} and T = 30 s (--no-sensitivity skips)")
-        sections.append(("Sensitivity of the last-trial error", _sensitivity(args, cases, runs, setup)))
-    sections.append(("Torque against gravity", _gravity_note(setup)))
-    if not args.no_sensitivity:
+        jobs["sensitivity"] = lambda: _sensitivity(args, cases, runs, setup)
         _heading("Ideal and digital mode: the paper's law and realisable (--no-sensitivity skips)")
-        sections.append(_digital_section(args))
+        jobs["digital"] = lambda: _digital_section(args)
+    if "Case 1" in runs and len(runs["Case 1"]) >= 2:
+        jobs["identical"] = lambda: identical_x0_run(runs["Case 1"])
+    for case in cases:
+        jobs[f"save {case}"] = functools.partial(runs[f"Case {case}"].save, out / f"case{case}")
+    workers = 1 if worker_count() == 1 else len(jobs)  # PDTILC_WORKERS=1: the serial loop
+    done = dict(zip(jobs, parallel_map(lambda job: job(), list(jobs.values()), workers=workers)))
+    sections: list[tuple[str, str]] = []
+    if "compare" in done:
+        sections.append(("Against classic ILC and computed torque", done["compare"]))
+    if "sensitivity" in done:
+        sections.append(("Sensitivity of the last-trial error", done["sensitivity"]))
+    sections.append(("Torque against gravity", _gravity_note(setup)))
+    if "digital" in done:
+        sections.append(done["digital"])
     sections.append(("Choices made where the paper is ambiguous", _ambiguities(args)))
     figures = write_figures(
         out,
@@ -132,7 +159,7 @@ def _paper(args: argparse.Namespace) -> int:
 
         figures_html = export_html(runs, out / "trials.html", robot=setup.robot)
         print(f"wrote {shown / figures_html.name}", file=sys.stderr)
-    claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"))
+    claims = evaluate_claims(runs.get("Case 1"), runs.get("Case 2"), case1_identical=done.get("identical"))
     report = write_report(
         out / "REPORT.md",
         "Predefined-time PD-type ILC: the paper's experiment reproduced",
@@ -175,6 +202,7 @@ def _paper_in_folder(args: argparse.Namespace) -> int:
 def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup) -> str:
     from ..learning import ProgressPrinter
     from .paper import LAMBDA_READINGS, run_paper_case
+    from .parallel import parallel_map
 
     lines = [
         "Same seed and initial states as the main run; mean |e| over [Ts, T] at the last trial [rad].",
@@ -184,21 +212,31 @@ def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILC
     ]
     variants = [(f"λ = {_lam_label(lam)}, T = {args.duration:g} s", lam, args.duration) for lam in LAMBDA_READINGS]
     variants.append((f"λ = {_lam_label(args.lam)}, T = 30 s (Table 2)", args.lam, 30.0))
+    todo = [
+        (label, lam, duration, case)
+        for label, lam, duration in variants
+        for case in cases
+        if not (abs(lam - args.lam) < 1e-12 and duration == args.duration)
+    ]
+
+    def run(item: tuple[str, float, float, int]) -> ILCResult:
+        label, lam, duration, case = item
+        return run_paper_case(
+            case,
+            trials=args.trials,
+            duration=duration,
+            lam=lam,
+            seed=args.seed,
+            setup=PaperSetup(lam=lam, dt=setup.dt),  # its own robot: the variants run concurrently
+            progress=ProgressPrinter(f"sensitivity {label}, Case {case} "),
+        )
+
+    ran = dict(zip(todo, parallel_map(run, todo)))
     for label, lam, duration in variants:
         cells = []
         for case in cases:
-            if abs(lam - args.lam) < 1e-12 and duration == args.duration:
-                result = runs[f"Case {case}"]
-            else:
-                result = run_paper_case(
-                    case,
-                    trials=args.trials,
-                    duration=duration,
-                    lam=lam,
-                    seed=args.seed,
-                    setup=setup,
-                    progress=ProgressPrinter(f"sensitivity {label}, Case {case} "),
-                )
+            key = (label, lam, duration, case)
+            result = ran[key] if key in ran else runs[f"Case {case}"]
             cells += [f"{x:.2e}" for x in result.mae_after_ts[-1]]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

@@ -40,6 +40,7 @@ from ..sim import PlantSettings
 from .compare import ablation_label, config_for, law_runs
 from .config import ExperimentConfig
 from .experiment import build_experiment, run_built
+from .parallel import parallel_map
 from .report import bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
 __all__ = [
@@ -140,15 +141,28 @@ def run_robustness(
     """Run every scenario × law (default: every registered law, each with its ablations) and return the cells."""
     names = tuple(laws) if laws else tuple(LAWS)
     peak, mass = peak_inverse_dynamics(config)
-    rows = []
+
+    def one(cell: tuple[str, str, ExperimentConfig, str | None]) -> RobustnessRow:
+        row = _cell(*cell)
+        if progress is not None:
+            progress(_line(row))
+        return row
+
+    rows: list[RobustnessRow] = []
     for scenario in scenarios:
         if progress is not None:
             progress(f"== {scenario.name}")
-        for name, change in law_runs(names, ablations=ablations):
-            cfg = config_for(config, name, change).with_overrides(**scenario.change(peak, mass))
-            rows.append(_cell(scenario.name, name, cfg, ablation_label(name, change) if change else None))
-            if progress is not None:
-                progress(_line(rows[-1]))
+        cells = [
+            (
+                scenario.name,
+                name,
+                config_for(config, name, change).with_overrides(**scenario.change(peak, mass)),
+                ablation_label(name, change) if change else None,
+            )
+            for name, change in law_runs(names, ablations=ablations)
+        ]
+        # A scenario's cells share nothing: they overlap on the cores (app/parallel.py), the rows are in order.
+        rows.extend(parallel_map(one, cells))
     return rows
 
 

@@ -460,9 +460,7 @@ class RunFolder:
             ) from err
 
     # -- publication -----------------------------------------------------------------
-    def publish(
-        self, write: Callable[[Path], object], results: list[str], *, kept: str | None = None
-    ) -> list[Path]:
+    def publish(self, write: Callable[[Path], object], results: list[str], *, kept: str | None = None) -> list[Path]:
         """Write the outputs with ``write(staging)`` and make them the folder's current set, as one step.
 
         The old set stays whole until the commit (the manifest rewritten with the new list);
@@ -568,4 +566,3 @@ class RunFolder:
         """Test hook: ``PDTILC_TEST_FAULT=publish-step-N`` kills the process at the N-th step of a publication."""
         self._step += 1
         storage.fault_point(f"publish-step-{self._step}")
-
