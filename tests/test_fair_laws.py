@@ -48,9 +48,9 @@ def test_every_law_states_its_model_use_and_every_fair_law_gets_the_same_bandwid
         "gradient": "update",
         "norm_optimal": "update",
     }
-    # One budget: Tc·max eig(M⁻¹·K_v) = 0.3 at Tc = 1 ms for every law but the paper's own gains and
-    # the model-based laws' weak PD (their default weights assume it: laws/model_based.py).
-    weak = ("paper", "gradient", "norm_optimal")
+    # One budget: Tc·max eig(M⁻¹·K_v) = 0.3 at Tc = 1 ms for every law but the paper's own gains (the
+    # model-based laws included: their in-trial PD is the budget's, laws/model_based.py).
+    weak = ("paper",)
     fair = {name: law.feedback_bandwidth for name, law in laws.items() if name not in weak}
     assert all(laws[name].feedback_bandwidth < 300.0 for name in weak)
     assert all(bw == pytest.approx(300.0, rel=1e-9) for bw in fair.values()), fair

@@ -213,7 +213,7 @@ def test_readme_says_what_an_interrupted_run_leaves_and_how_to_resume():
 
 
 def test_paper_keeps_the_trials_before_a_divergence_in_the_output_folder(tmp_path, capsys, monkeypatch):
-    import pdtilc_pin.app.cli as cli
+    import pdtilc_pin.app.paper as paper  # the CLI imports run_paper_case from it when `paper` runs
 
     config = _config(tmp_path, FAST)
     finished = _uninterrupted(config, trials=1)
@@ -221,7 +221,7 @@ def test_paper_keeps_the_trials_before_a_divergence_in_the_output_folder(tmp_pat
     def diverging_case(case, **kwargs):
         raise p.DivergenceError("trial 2 diverged at t = 0.3 s", trial=2, time=0.3, partial=finished)
 
-    monkeypatch.setattr(cli, "run_paper_case", diverging_case)
+    monkeypatch.setattr(paper, "run_paper_case", diverging_case)
     out = tmp_path / "out"
     assert main(["paper", "--case", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err

@@ -30,7 +30,7 @@ def test_loop_polynomial_is_the_polymul_form():
     np.testing.assert_array_equal(loop_polynomial(0.0, 0.3, 0, 0.0, 1.0), _polymul_form(0.0, 0.3, 0, 0.0, 1.0))
 
 
-def test_model_residual_mirror_is_the_triu_form():
+def test_model_residual_batch_equals_the_per_sample_crba_form():
     robot = p.load_robot("two_link")
     result = p.run_ilc(
         robot,
@@ -43,7 +43,7 @@ def test_model_residual_mirror_is_the_triu_form():
     )
     trial = result.trials[0]
     data = robot.model.createData()
-    got = model_residual(robot, data, trial, full=False, shift=1)
+    got = model_residual(robot, trial, full=False, shift=1)
     dt = float(trial.t[1] - trial.t[0])
     idx = np.minimum(np.arange(len(trial.t)) + 1, len(trial.t) - 1)
     eddot = np.gradient(trial.edot, dt, axis=0)[idx]
@@ -51,4 +51,5 @@ def test_model_residual_mirror_is_the_triu_form():
     for i, q in enumerate(trial.q[idx]):
         m = pin.crba(robot.model, data, q)
         want[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
-    np.testing.assert_array_equal(got, want)
+    # the kernel's batch M(q_i)·x_i (kernel.mass_times_rows) sums in another order: equal to rounding
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)

@@ -201,7 +201,7 @@ def _paper_in_folder(args: argparse.Namespace) -> int:
 
 def _sensitivity(args: argparse.Namespace, cases: list[int], runs: dict[str, ILCResult], setup: PaperSetup) -> str:
     from ..learning import ProgressPrinter
-    from .paper import LAMBDA_READINGS, run_paper_case
+    from .paper import LAMBDA_READINGS, PaperSetup, run_paper_case
     from .parallel import parallel_map
 
     lines = [
