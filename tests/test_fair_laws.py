@@ -35,14 +35,14 @@ def _ctx(robot: p.Robot, **kw) -> LawContext:
 def test_every_law_states_its_model_use_and_every_fair_law_gets_the_same_bandwidth(two_link):
     ctx = _ctx(two_link)
     laws = {name: law_from_params(name, {}, ctx) for name in LAWS}
-    assert MODEL_USES == ("none", "update", "feedforward")
+    assert MODEL_USES == ("none", "gains", "update", "feedforward")
     assert {name: law.model_use for name, law in laws.items()} == {
         "paper": "none",
         "arimoto": "none",
         "pd": "none",
         "computed_torque": "feedforward",
         "realisable": "feedforward",
-        "paper_consistent": "none",
+        "paper_consistent": "gains",
         "arimoto_inverse": "update",
         "ct_ilc": "feedforward",
         "gradient": "update",
@@ -65,6 +65,27 @@ def test_ablations_change_what_the_law_uses(two_link):
     }
     assert list(uses.values()) == ["feedforward", "feedforward", "update", "none"]
     assert law_from_params("arimoto_inverse", {"gamma": 0.0}, ctx).model_use == "none"
+    assert law_from_params("paper_consistent", {"coupled": 0}, ctx).model_use == "none"
+
+
+def test_the_coupled_budget_shape_is_the_harmonic_mean_at_the_same_peak_rate(two_link):
+    """K_v ∝ M̄ = (mean M⁻¹)⁻¹ along the reference, max eig((M + Ka)⁻¹·K_v) = ω_b over every configuration."""
+    from pdtilc_pin.laws.budget import FeedbackBudget, harmonic_inertia
+
+    ctx = _ctx(two_link)
+    masses = ctx.masses()
+    mbar = np.linalg.inv(np.mean([np.linalg.inv(m) for m in masses], axis=0))
+    np.testing.assert_allclose(harmonic_inertia(masses), mbar, rtol=1e-12)
+    for shape in ("diagonal", "matrix"):
+        budget = FeedbackBudget.from_context(ctx, shape=shape)
+        rates = np.array([np.linalg.eigvals(np.linalg.solve(m, budget.velocity_gain())).real for m in masses])
+        assert rates.max() == pytest.approx(budget.bandwidth, rel=1e-9)
+        assert rates.min() > (0.6 if shape == "matrix" else 0.15) * budget.bandwidth  # measured 0.64 / 0.17
+    with pytest.raises(p.ParameterError, match="shape must be one of"):
+        FeedbackBudget.from_context(ctx, shape="round")
+    law = law_from_params("paper_consistent", {}, ctx)
+    ratio = law.H1 / law.H2  # H1 ∝ H2 ∝ M̄: the S-loop's modes pair exactly
+    np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-9)
 
 
 def test_learning_off_keeps_the_memory_at_zero(two_link):

@@ -104,9 +104,11 @@ def build_experiment(config: ExperimentConfig) -> Experiment:
         )
 
     digital_mode = c.mode == "digital"
+    visited = _visited_configurations(reference, x0, c.duration)
     ctx = LawContext(
         robot,
-        _visited_configurations(reference, x0, c.duration),
+        visited,
+        tracked=visited[:GAIN_SAMPLES],
         dt=c.step,
         delay=c.digital_settings.sensor_delay + c.digital_settings.actuator_delay if digital_mode else 0,
         acceleration=c.digital_settings.acceleration if digital_mode else "difference",

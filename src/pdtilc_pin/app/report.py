@@ -28,12 +28,12 @@ __all__ = [
     "write_report",
 ]
 
-MODEL_USE_TEXT = dict(zip(MODEL_USES, ("none", "in the update", "feedforward")))
+MODEL_USE_TEXT = dict(zip(MODEL_USES, ("none", "in the gains", "in the update", "feedforward"), strict=True))
 """How the compare and robustness tables write a law's ``model_use`` (one of :data:`MODEL_USES`)."""
 
 
 def model_use_text(law: LearningLaw) -> str:
-    """The law's use of the model as the tables write it: none, in the update, feedforward."""
+    """The law's use of the model as the tables write it: none, in the gains, in the update, feedforward."""
     return MODEL_USE_TEXT[law.model_use]
 
 

@@ -56,9 +56,10 @@ __all__ = [
 ]
 
 
-MODEL_USES = ("none", "update", "feedforward")
-"""How a law uses the controller's model M̂, ĥ (:attr:`LearningLaw.model_use`): not at all, only in the
-learning update between trials, or inside the trial as a feedforward (inverse dynamics in the loop)."""
+MODEL_USES = ("none", "gains", "update", "feedforward")
+"""How a law uses the controller's model M̂, ĥ (:attr:`LearningLaw.model_use`): not at all (at most a
+per-joint scale of its gains), as a constant coupled matrix M̄ in its gains, only in the learning update
+between trials, or inside the trial as a feedforward (inverse dynamics in the loop)."""
 
 
 def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None = None) -> np.ndarray:
@@ -254,6 +255,8 @@ class LawContext:
         acceleration, cutoff: the controller's q̈ estimate (``"difference"`` or ``"filtered"``) and
             the filter's cutoff [Hz]; slope: the largest a = φ'_ε(e)·Tc the surface's capped φ' reaches
             (None: the surface's step-tied cap, :data:`~pdtilc_pin.surface.DEFAULT_STEP_GAIN`).
+        tracked: the configurations along the reference alone (rows of q), where a gain's shape is sized
+            (None: ``configurations``); stability margins are always sized over every configuration.
 
     """
 
@@ -265,10 +268,17 @@ class LawContext:
     acceleration: str = "difference"
     cutoff: float = 50.0
     slope: float | None = None
+    tracked: np.ndarray | None = None
 
     def masses(self) -> np.ndarray:
         """M(q) at every configuration (k × n × n)."""
         return np.array([self.robot.mass_matrix(q) for q in self.configurations])
+
+    def tracked_masses(self) -> np.ndarray:
+        """M(q) along the reference (``tracked``; every configuration when None) (k × n × n)."""
+        if self.tracked is None:
+            return self.masses()
+        return np.array([self.robot.mass_matrix(q) for q in self.tracked])
 
 
 TRIAL_MODES = ("ideal", "digital")

@@ -12,6 +12,13 @@ budget is therefore one number per arm and controller, the loop gain g::
     D_ii     = 1 / max_q (M⁻¹(q))_ii                         (the smallest effective inertia of joint i)
     K_v      = ω_b · D / max_q eig((M(q) + Ka)⁻¹·D)          so that max_q eig((M + Ka)⁻¹·K_v) = ω_b
 
+or, with ``shape="matrix"`` (:func:`harmonic_inertia`), the constant full matrix M̄ = (mean M(q)⁻¹)⁻¹,
+the mean along the reference (where the error after Ts is measured), in place of D: the same peak rate ω_b, but the gain carries the arm's coupling, so the slowest mode
+is not starved. Measured along the runs' references (min over q of min eig / max eig of M⁻¹·K_v):
+paper arm 0.17 (D) → 0.64 (M̄), UR5 0.05 → 0.55, Panda 0.004 → 0.035 (no constant matrix does better
+than 1/max_(q,q') eig(M(q)⁻¹·M(q')) = 0.041 there). A law using the matrix shape has the model's
+coupling in its gains (``model_use = "gains"``); the diagonal one only its per-joint scale.
+
 over the configurations the run visits (the controller's model M̂; Ka the law's own q̈ gain, 0 for
 most). A PD law takes K_d = K_v and a critically damped K_p = (ω_b/2)²·D_p (:meth:`FeedbackBudget.pd`);
 computed torque takes the acceleration-level K_d = ω_b, K_p = (ω_b/2)² (:meth:`FeedbackBudget.unit_pd`),
@@ -30,7 +37,10 @@ from ..surface import DEFAULT_STEP_GAIN
 from .base import LawContext
 from .sampled_loop import DEFAULT_LOOP_GAIN, default_loop_gain, filter_weight
 
-__all__ = ["FeedbackBudget", "effective_inertia"]
+__all__ = ["BUDGET_SHAPES", "FeedbackBudget", "effective_inertia", "harmonic_inertia"]
+
+BUDGET_SHAPES = ("diagonal", "matrix")
+"""The gain shapes of :meth:`FeedbackBudget.from_context`: D (diagonal) or M̄ (a constant full matrix)."""
 
 
 def effective_inertia(masses: np.ndarray) -> np.ndarray:
@@ -38,6 +48,13 @@ def effective_inertia(masses: np.ndarray) -> np.ndarray:
     inverse = np.linalg.inv(masses)
     n = masses.shape[-1]
     return 1.0 / inverse[:, np.arange(n), np.arange(n)].max(axis=0)
+
+
+def harmonic_inertia(masses: np.ndarray) -> np.ndarray:
+    """M̄ = (mean over the stack of M⁻¹)⁻¹ [kg·m²] (n×n, symmetric positive definite): the harmonic mean."""
+    mean = np.linalg.inv(masses).mean(axis=0)
+    inverse = np.linalg.inv(0.5 * (mean + mean.T))
+    return np.asarray(0.5 * (inverse + inverse.T), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -48,7 +65,9 @@ class FeedbackBudget:
         loop_gain: g = Tc·max eig((M + Ka)⁻¹·K_v) over the run (dimensionless).
         period: Tc [s] (the integration step in ideal mode).
         inertia: D (n,) [kg·m²], :func:`effective_inertia` of M + Ka.
-        scale: max over the run of eig((M + Ka)⁻¹·D) (≥ 1).
+        scale: max over the run of eig((M + Ka)⁻¹·G), G the gain's shape (diag(D), or ``matrix``).
+        matrix: the constant full shape M̄ (:func:`harmonic_inertia` of M + Ka along the reference), or None
+            for diag(D).
 
     """
 
@@ -56,6 +75,12 @@ class FeedbackBudget:
     period: float
     inertia: np.ndarray
     scale: float
+    matrix: np.ndarray | None = None
+
+    @property
+    def shape(self) -> np.ndarray:
+        """G: diag(D), or the full matrix M̄ [kg·m²] (n×n)."""
+        return np.diag(self.inertia) if self.matrix is None else self.matrix
 
     @property
     def bandwidth(self) -> float:
@@ -63,13 +88,13 @@ class FeedbackBudget:
         return self.loop_gain / self.period
 
     def velocity_gain(self) -> np.ndarray:
-        """K_v = ω_b·D/scale [N·m·s/rad] (n×n, diagonal): max eig((M + Ka)⁻¹·K_v) = ω_b over the run."""
-        return np.diag(self.inertia * self.bandwidth / self.scale)
+        """K_v = ω_b·G/scale [N·m·s/rad] (n×n, G = diag(D) or M̄): max eig((M + Ka)⁻¹·K_v) = ω_b over the run."""
+        return self.shape * (self.bandwidth / self.scale)
 
     def pd(self) -> tuple[np.ndarray, np.ndarray]:
-        """(K_p, K_d) of a joint-space PD: K_d = K_v, K_p = (ω_b/2)²·D/scale (critically damped at ω_b/2)."""
+        """(K_p, K_d) of a joint-space PD: K_d = K_v, K_p = (ω_b/2)²·G/scale (critically damped at ω_b/2)."""
         kd = self.velocity_gain()
-        return (0.5 * self.bandwidth) ** 2 * np.diag(self.inertia / self.scale), kd
+        return (0.5 * self.bandwidth) ** 2 * self.shape / self.scale, kd
 
     def unit_pd(self) -> tuple[np.ndarray, np.ndarray]:
         """(K_p, K_d) of computed torque (acceleration level): K_d = ω_b, K_p = (ω_b/2)² [1/s², 1/s]."""
@@ -85,9 +110,18 @@ class FeedbackBudget:
 
     @classmethod
     def from_context(
-        cls, ctx: LawContext, *, loop_gain: float | None = None, Ka: np.ndarray | None = None
+        cls,
+        ctx: LawContext,
+        *,
+        loop_gain: float | None = None,
+        Ka: np.ndarray | None = None,
+        shape: str | np.ndarray = "diagonal",
     ) -> FeedbackBudget:
         """The budget for ``ctx``'s arm, period, delay and q̈ estimate.
+
+        ``shape``: ``"diagonal"`` (K_v ∝ D) or ``"matrix"`` (K_v ∝ M̄ = :func:`harmonic_inertia` of M + Ka
+        along the reference, ``ctx.tracked``), or an SPD n×n array G itself; the scale is taken over every
+        configuration the run visits.
 
         ``loop_gain`` None: :func:`~.sampled_loop.default_loop_gain` at the worst slope a_max =
         ``ctx.slope`` (default: the surface's step-tied cap :data:`~pdtilc_pin.surface.DEFAULT_STEP_GAIN`),
@@ -98,8 +132,17 @@ class FeedbackBudget:
         extra = np.zeros((n, n)) if Ka is None else np.asarray(Ka, dtype=float)
         total = masses + extra
         d = effective_inertia(total)
-        root = np.diag(1.0 / np.sqrt(d))
-        scale = float((1.0 / np.linalg.eigvalsh(root @ total @ root)).max())
+        if isinstance(shape, np.ndarray):
+            if shape.shape != (n, n):
+                raise ParameterError(f"the budget's shape must be an {n}×{n} matrix, got shape {shape.shape}")
+            matrix: np.ndarray | None = np.asarray(shape, dtype=float)
+        elif shape in BUDGET_SHAPES:
+            matrix = harmonic_inertia(ctx.tracked_masses() + extra) if shape == "matrix" else None
+        else:
+            raise ParameterError(f"the budget's shape must be one of {BUDGET_SHAPES} or a matrix, got {shape!r}")
+        gain_shape = np.diag(d) if matrix is None else matrix
+        root = np.linalg.cholesky(gain_shape)  # eig(total⁻¹·G) = eig(Lᵀ·total⁻¹·L), G = L·Lᵀ
+        scale = float(np.linalg.eigvalsh(root.T @ np.linalg.solve(total, root)).max())
         if loop_gain is None:
             mu_a = float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(masses, extra))))) if np.any(extra) else 0.0
             beta = filter_weight(ctx.acceleration, ctx.cutoff, ctx.dt)
@@ -107,4 +150,4 @@ class FeedbackBudget:
             loop_gain = default_loop_gain(slope, int(ctx.delay), mu_a, beta, preferred=DEFAULT_LOOP_GAIN)
         if not (np.isfinite(loop_gain) and loop_gain > 0):
             raise ParameterError(f"the loop gain must be > 0, got {loop_gain!r}")
-        return cls(float(loop_gain), float(ctx.dt), d, scale)
+        return cls(float(loop_gain), float(ctx.dt), d, scale, matrix)

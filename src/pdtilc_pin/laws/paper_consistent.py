@@ -12,12 +12,23 @@ is ``u = u_k − H1·S − H2·R − H2·q̈`` (acceleration gain K = −H2; Gs 
 form, run by the compiled kernel) and the next memory is the torque applied. No model M̂ is used
 anywhere: not in the feedback, not in the update.
 
-Tuning rule (any arm, from M(q) along the run, the controller's model only to size the gains):
+Tuning rule (any arm, from M(q) along the run, the controller's model only to size the gains, once):
 
-- H2 = s·D, D_ii = 1 / max_q (M⁻¹)_ii, s such that max_q eig(M⁻¹·H2) = ``mu_a`` (default 0.5):
-  inside the sampled neutral-type bound μ < 1 (backward-difference q̈; < 2/β − 1 filtered);
-- H1 = the shared budget's K_v (:class:`~.budget.FeedbackBudget` with Ka = H2): the same sampled loop
-  gain Tc·max eig((M + H2)⁻¹·H1) as every other fair law, min(0.3, ½·exact bound);
+- the gains' shape G: ``coupled = 1`` (default) the constant full matrix
+  M̄ = (mean M(q)⁻¹)⁻¹ along the reference (:func:`~.budget.harmonic_inertia`), ``coupled = 0`` the diagonal D, D_ii = 1 / max_q (M⁻¹)_ii;
+- H2 = s·G, s such that max_q eig(M⁻¹·H2) = ``mu_a`` (default 0.5): inside the sampled neutral-type
+  bound μ < 1 (backward-difference q̈; < 2/β − 1 filtered);
+- H1 = the shared budget's K_v (:class:`~.budget.FeedbackBudget` with Ka = H2 and the same shape): the
+  same sampled loop gain Tc·max eig((M + H2)⁻¹·H1) as every other fair law, min(0.3, ½·exact bound).
+
+Why the matrix shape: a diagonal gain sized so that the fastest mode of M⁻¹·K stays at ω_b starves
+the heavy joints on an arm with strong coupling. On Panda (joints 1 and 3 near-aligned along the
+reference) min/max eig(M⁻¹·K) is 0.004 with D and 0.04 with M̄; measured (benchmarks/consistent_evidence.py,
+digital, noise 1e-4, 30 trials) the diagonal shape left Panda's worst mean |e| after Ts at 0.2 rad at trial
+30, the matrix shape holds ≤ 1e-4 rad from trial 6 to 30 (9.0e-5 at trial 30; 4.4e-2 at trial 3: no
+constant gain gives Panda's slowest mode more than 1/24.5 of ω_b, the spread of M(q) along its
+reference). Paper arm and UR5: ≤ 1e-4 rad from trial 3 (8.1e-5, 8.2e-5 at trial 30). M̄ is a constant model of the arm's coupling in the gains:
+``model_use = "gains"`` (the diagonal shape, like every budgeted law, only scales each joint: ``"none"``).
 - Q-filter 5 Hz: measured (benchmarks/consistent_evidence.py, UR5, noise 1e-4, 30 trials) with 10 Hz the
   worst mean |e| after Ts rose from 9.1e-5 (trial 4) to 3.2e-3 rad (trial 30); with 5 Hz it stays at
   8.3–8.6e-5 rad (15 trials measured).
@@ -45,7 +56,7 @@ from .base import (
     QFilter,
     gain_matrix,
 )
-from .budget import FeedbackBudget, effective_inertia
+from .budget import FeedbackBudget, effective_inertia, harmonic_inertia
 from .sampled_loop import filter_weight, s_loop_condition
 
 if TYPE_CHECKING:
@@ -69,8 +80,9 @@ class SignConsistentPDILC(LearningLaw):
         q_filter: zero-phase Q-filter on the stored memory (default 5 Hz; None: none).
 
     Config (``[law] type = "paper_consistent"``): ``H1`` and ``H2``, or neither to derive them:
-    ``mu_a`` (max eig(M⁻¹·H2), default 0.5) and ``loop_gain`` (Tc·max eig((M + H2)⁻¹·H1), default the
-    shared budget's); ``q_filter`` [Hz] (default 5), ``q_order``.
+    ``mu_a`` (max eig(M⁻¹·H2), default 0.5), ``loop_gain`` (Tc·max eig((M + H2)⁻¹·H1), default the
+    shared budget's) and ``coupled`` (1: gains shaped by M̄, default; 0: by D); ``q_filter``
+    [Hz] (default 5), ``q_order``.
 
     """
 
@@ -82,10 +94,11 @@ class SignConsistentPDILC(LearningLaw):
         "H2": GAIN,
         "mu_a": ParamSpec("number", doc="max eig(M⁻¹·H2) along the run (< 1 for a backward-difference q̈)"),
         "loop_gain": ParamSpec("number", lo=0.0, hi=2.0, doc="Tc·max eig((M + H2)⁻¹·H1)"),
+        "coupled": ParamSpec("integer", lo=0, lo_open=False, hi=1, doc="1: gains shaped by M̄ (full); 0: by D (diagonal)"),
         **Q_FILTER_SPECS,
     }
     together = (("H1", "H2"),)
-    exclusive = (("H1", "mu_a"), ("H1", "loop_gain"))
+    exclusive = (("H1", "mu_a"), ("H1", "loop_gain"), ("H1", "coupled"))
 
     def __init__(self, H1: Any, H2: Any, *, q_filter: QFilter | None = DEFAULT_Q_FILTER) -> None:
         H1m = gain_matrix(H1, "H1")
@@ -96,6 +109,7 @@ class SignConsistentPDILC(LearningLaw):
         self.H1, self.H2 = H1m, H2m
         self._form = FeedbackForm.build(self.n, Gs=-self.H1, Gr=-self.H2, K=-self.H2)
         self._slope: float | None = None
+        self._model_use = "none"
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], ctx: LawContext, *, path: str = "law") -> SignConsistentPDILC:
@@ -118,19 +132,21 @@ class SignConsistentPDILC(LearningLaw):
                     f"{path}.mu_a = {mu_a!r} must be below {bound:.4g}, the sampled bound on eig(M⁻¹·H2) for the "
                     f"{ctx.acceleration} q̈ estimate (1 for the backward difference, 2/β − 1 filtered)"
                 )
-            d = effective_inertia(masses)
-            root = np.diag(1.0 / np.sqrt(d))
-            top = float((1.0 / np.linalg.eigvalsh(root @ masses @ root)).max())  # max eig(M⁻¹·D)
-            H2 = np.diag(d * mu_a / top)
+            shape = "matrix" if int(params.get("coupled", 1)) else "diagonal"
+            G = harmonic_inertia(ctx.tracked_masses()) if shape == "matrix" else np.diag(effective_inertia(masses))
+            root = np.linalg.cholesky(G)
+            top = float(np.linalg.eigvalsh(root.T @ np.linalg.solve(masses, root)).max())  # max eig(M⁻¹·G)
+            H2 = G * (mu_a / top)
             loop = p.number("loop_gain", 0.0) if p.has("loop_gain") else None
-            budget = FeedbackBudget.from_context(ctx, loop_gain=loop, Ka=H2)
+            budget = FeedbackBudget.from_context(ctx, loop_gain=loop, Ka=H2, shape=G)
             H1 = budget.velocity_gain()
             law = cls(H1, H2, q_filter=q_filter)
             law._bandwidth = budget.bandwidth
+            law._model_use = "gains" if shape == "matrix" else "none"
             ctx.notes.append(
-                f"paper_consistent law: H2 = diag({', '.join(f'{x:.4g}' for x in np.diag(H2))}) (max eig(M⁻¹·H2) = "
-                f"{mu_a:g}), H1 = diag({', '.join(f'{x:.4g}' for x in np.diag(H1))}) ({budget.describe()}), "
-                f"Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
+                f"paper_consistent law ({shape} gains): diag H2 = ({', '.join(f'{x:.4g}' for x in np.diag(H2))}) "
+                f"(max eig(M⁻¹·H2) = {mu_a:g}), diag H1 = ({', '.join(f'{x:.4g}' for x in np.diag(H1))}) "
+                f"({budget.describe()}), Q-filter {q_filter.cutoff_hz if q_filter else 'none'} Hz"
             )
         law._slope = ctx.slope
         return law
@@ -145,8 +161,12 @@ class SignConsistentPDILC(LearningLaw):
 
     @property
     def model_use(self) -> str:
-        """``none``: no model anywhere (the gains are sized once from M(q))."""
-        return "none"
+        """``gains`` with the derived matrix shape (a constant M̄ in H1, H2), else ``none``.
+
+        No model in the trial's loop or in the update either way; the diagonal gains are sized from M(q)
+        as every budgeted law's are.
+        """
+        return self._model_use
 
     def digital_condition(
         self, mass: np.ndarray, period: float, *, delay: int = 0, acceleration: str = "difference", cutoff: float = 50.0
