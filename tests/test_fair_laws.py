@@ -250,3 +250,55 @@ def test_realisable_memory_learns_the_disturbance_only(two_link):
     d = np.array([paper_disturbance(ti) for ti in t])
     middle = (t > 0.5) & (t < 2.5)
     np.testing.assert_allclose(memory[middle], -d[middle], rtol=0, atol=0.25)
+
+
+# -- learning through the sampled loop (item 2 of the review) ---------------------------------------
+def test_learning_from_the_feedback_grows_where_the_sampled_sensitivity_exceeds_one():
+    """S = 1/(1 + L) of the budget's PD mode: at Nyquist (z = −1) L = −ω_b·Tc/2 exactly, so max|S| = 1/(1 − g/2)."""
+    from pdtilc_pin.laws.sampled_loop import pd_sensitivity
+
+    peak, f_peak, f_cross = pd_sensitivity(300.0, 1e-3)
+    assert peak == pytest.approx(1.0 / (1.0 - 0.15), rel=1e-6) and f_peak == pytest.approx(500.0)
+    assert 60.0 < f_cross < 70.0  # measured 65.3 Hz
+    delayed, _, cross_delayed = pd_sensitivity(300.0, 1e-3, delay=1)
+    assert delayed > peak and cross_delayed < f_cross  # measured 1.61 above 40.4 Hz
+    weak, _, _ = pd_sensitivity(30.0, 1e-3)
+    assert 1.0 < weak < peak  # every sampled PD has |S| > 1 somewhere (Bode), less with less bandwidth
+
+
+def test_the_memory_is_projected_onto_the_torque_limit(two_link):
+    law = law_from_params("arimoto", {}, _ctx(two_link))
+    law.q_filter = None
+    t = np.linspace(0.0, 1.0, 11)
+    e = np.tile([[1.0, -1.0]], (11, 1))
+    trial = p.Trial(t=t, q=e, v=e, qdd=e, u=e, e=e, edot=e, s=e, sdot=e, rho=t, x0=np.zeros(4), s0=np.zeros(2))
+    free = law.next_memory(np.zeros((11, 2)), trial)
+    assert np.abs(free).max() > 1e4  # Kp·e with the budget's stiff gains
+    bounded = law.next_memory(np.zeros((11, 2)), trial, limit=(50.0, 5.0))
+    np.testing.assert_array_equal(bounded, np.clip(free, [-50.0, -5.0], [50.0, 5.0]))
+    np.testing.assert_array_equal(law.next_memory(np.zeros((11, 2)), trial, limit=math.inf), free)
+
+
+@pytest.mark.parametrize("name", ["arimoto", "arimoto_inverse", "pd", "computed_torque", "realisable", "ct_ilc",
+                                  "paper_consistent"])
+def test_every_budgeted_law_runs_digital_trials_without_divergence_or_saturation(two_link, name):
+    """Paper arm, digital, noise 1e-4, the paper's random states (±5 rad, ±5 rad/s), 6 trials of 3 s (Ts = 2 s).
+
+    The budget's 300 rad/s PD saturates in the first samples (Kp·e0 ≫ 1e4 N·m for e0 of radians); after
+    1 s no sample may reach the limit, and the error after Ts must not grow (the memory's anti-windup and
+    the Q-filter: without them ``arimoto`` went from 7e-8 to 2.96 rad at trial 10 of the paper's config).
+    """
+    trials = 6
+    x0 = p.paper_initial_states(trials, 2, seed=3)
+    ctx = LawContext(two_link, np.vstack([sample_reference(REF, np.linspace(0, 3, 100), 2)[0], x0[:, :2]]))
+    law = law_from_params(name, {}, ctx)
+    limit = tuple(two_link.effort_limits)
+    result = p.run_ilc(
+        two_link, REF, p.PredefinedTimeSurface.paper(Ts=2.0), law, trials=trials, duration=3.0, initial_states=x0,
+        digital=DigitalSettings(noise_q=1e-4, noise_v=1e-4, torque_limit=limit),
+    )
+    late = max(float(np.abs(trial.u[trial.t >= 1.0]).max()) for trial in result.trials)
+    assert late < 0.1 * min(limit), late  # measured ≤ 200 N·m against 1e4
+    worst = result.mae_after_ts.max(axis=1)
+    learns = name not in ("pd", "computed_torque")
+    assert worst[-1] <= (2e-4 if learns else 1e-2) and worst[-1] <= 1.5 * worst[2:].min() + 1e-5, worst

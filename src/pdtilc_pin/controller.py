@@ -322,7 +322,7 @@ class Controller:
     def end_trial(self) -> Trial:
         """Finish the trial and learn: m_(k+1) = law.next_memory(m_k, trial). Returns the trial."""
         trial = self.finish_trial()
-        self.memory = self.law.next_memory(self.memory, trial)
+        self.memory = self.law.next_memory(self.memory, trial, limit=self.torque_limit)
         self.trials += 1
         return trial
 

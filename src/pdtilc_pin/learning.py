@@ -229,12 +229,13 @@ def run_setup(
     if law.needs_linearisation:
         law.bind(trial_model(setup))
     memory = np.zeros((grid.steps + 1, n))
+    limit = None if setup.digital is None else setup.digital.torque_limit  # the memory's anti-windup bound
     first = 1
     if resume is not None:
         _resume_into(result, resume, x0s, grid, n)
         first = len(resume) + 1
         for trial in result.trials:  # the memory as the law's update built it, trial by trial
-            memory = law.next_memory(memory, trial)
+            memory = law.next_memory(memory, trial, limit=limit)
     guarded = dataclasses.replace(setup, disturbance=guard_disturbance(disturbance))
     for k in range(first, int(trials) + 1):
         try:
@@ -261,7 +262,7 @@ def run_setup(
             )
         result.append(trial, metrics)
         try:
-            memory = law.next_memory(memory, trial)
+            memory = law.next_memory(memory, trial, limit=limit)
         except LinearisationError as err:  # the finished trials are kept
             raise LinearisationError(f"trial {k}: {err}", sample=err.sample, trial=k, partial=result) from err
         if progress:

@@ -16,10 +16,19 @@ s = 1 is 1/(1 + PC) and contracts at every frequency iff Kd² > 2·Kp·M, i.e. d
 smallest effective inertia), and elsewhere only at low frequencies. It learns fast where the
 loop gain |PC| is large (low frequencies) and not at all where it vanishes.
 
+Sampled, that factor is the loop's sensitivity S(z) = 1/(1 + C(z)·P(z)), and by Bode's integral
+∫ log|S(e^{jθ})| dθ ≥ 0 a sampled loop has |S| > 1 somewhere: learning from the feedback grows the
+memory there, trial after trial. Measured (one unit-mass mode, ZOH, Kd = ω_b, Kp = (ω_b/2)², Tc = 1 ms,
+docs/digital.md): ω_b = 300 rad/s, no delay: |S| > 1 above 65 Hz, max 1.18 at 500 Hz; one period of
+delay: above 40 Hz, max 1.61. A Q-filter with |Q|·|S| < 1 there removes it: the default 5 Hz filter
+(2nd order, zero phase: |Q(65 Hz)| = 3.5e-5).
+
 Tuning rule (default): the feedback of :mod:`.pd`, i.e. the shared budget of :mod:`.budget`
-(Kd with max eig(M⁻¹·Kd) = ω_b, Kp = (ω_b/2)²·D/scale), and Γp = s·Kp, Γd = s·Kd with s = 1 (the
-next feedforward is this trial's applied torque: "learning from the feedback"). The model-inverse
-learning gain (the textbook choice) is the law ``arimoto_inverse``.
+(Kd with max eig(M⁻¹·Kd) = ω_b, Kp = (ω_b/2)²·D/scale), Γp = s·Kp, Γd = s·Kd with s = 1 (the
+next feedforward is this trial's applied torque: "learning from the feedback") and the Q-filter of
+``realisable`` (5 Hz). Measured (paper arm, digital, noise 1e-4, 10 trials): without the filter the
+worst mean |e| after Ts rose from 9.1e-5 (trial 2) to 3.1e-4 rad (trial 10); with it 8.3–8.6e-5.
+The model-inverse learning gain (the textbook choice) is the law ``arimoto_inverse``.
 """
 
 from __future__ import annotations
@@ -42,6 +51,7 @@ from .base import (
     gain_matrix,
 )
 from .pd import pd_gains, velocity_rate
+from .realisable import DEFAULT_Q_FILTER_HZ
 
 if TYPE_CHECKING:
     from ..trial import Trial
@@ -59,10 +69,10 @@ class ArimotoILC(LearningLaw):
         gamma_p: learning gain on the error [N·m/rad] (positive semi-definite; 0 → D-type).
         gamma_d: learning gain on its rate [N·m·s/rad] (positive definite).
         Kp, Kd: fixed PD feedback in the loop [N·m/rad], [N·m·s/rad].
-        q_filter: optional zero-phase Q-filter on the memory.
+        q_filter: zero-phase Q-filter on the memory (None: none).
 
     Config (``[law] type = "arimoto"``): ``gamma_p``, ``gamma_d`` (or ``scale``: Γp = s·Kp,
-    Γd = s·Kd), ``Kp``, ``Kd`` (or ``omega``, ``zeta``), ``q_filter``, ``q_order``.
+    Γd = s·Kd), ``Kp``, ``Kd`` (or ``omega``, ``zeta``), ``q_filter`` [Hz] (default 5), ``q_order``.
 
     """
 
@@ -106,7 +116,8 @@ class ArimotoILC(LearningLaw):
             scale = p.number("scale", DEFAULT_SCALE)
             gamma_p, gamma_d = scale * Kp, scale * Kd
             ctx.notes.append(f"arimoto learning gains Γp = {scale:g}·Kp, Γd = {scale:g}·Kd (learning from feedback)")
-        law = cls(gamma_p, gamma_d, Kp, Kd, q_filter=p.q_filter())
+        q_filter = p.q_filter() if p.has("q_filter") else QFilter(DEFAULT_Q_FILTER_HZ, int(params.get("q_order", 2)))
+        law = cls(gamma_p, gamma_d, Kp, Kd, q_filter=q_filter)
         law._bandwidth = velocity_rate(ctx, Kd)
         return law
 

@@ -414,8 +414,16 @@ class LearningLaw(ABC):
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
         """The raw next memory u_{k+1} (samples × n) from u_k and trial k's arrays."""
 
-    def next_memory(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """u_{k+1}: :meth:`update`, then the Q-filter if one is set (zeros for a non-learning law)."""
+    def next_memory(self, memory: np.ndarray, trial: Trial, *, limit: Any = None) -> np.ndarray:
+        """u_{k+1}: :meth:`update`, then the Q-filter if one is set, then ±``limit`` (zeros for a non-learning law).
+
+        ``limit``: the actuator's |τ| bound per joint [N·m] (None or inf: none). The memory is projected onto
+        it (trial-domain anti-windup): where the command saturates, the error no longer responds to the
+        memory and an update m_{k+1} = m_k − Γ·e_k integrates without bound. Measured (paper arm, digital,
+        random x0 of ±5 rad, the budget's 300 rad/s PD saturating at 1e4 N·m for 20–400 samples after
+        t = 0): ``arimoto`` left 7e-8 rad at trial 9 for 2.96 rad at trial 10 without it, and holds 7e-8
+        rad with it (docs/digital.md, "Learning through the sampled loop").
+        """
         if not self.learns:
             return np.zeros_like(memory)
         nxt = np.asarray(self.update(memory, trial), dtype=float)
@@ -424,6 +432,10 @@ class LearningLaw(ABC):
         if self.q_filter is not None:
             dt = float(trial.t[1] - trial.t[0])
             nxt = self.q_filter.apply(nxt, dt)
+        if limit is not None:
+            bound = np.broadcast_to(np.asarray(limit, dtype=float), (nxt.shape[1],))
+            if np.any(np.isfinite(bound)):
+                nxt = np.clip(nxt, -bound, bound)
         return nxt
 
     # -- convergence -----------------------------------------------------------------

@@ -40,6 +40,7 @@ __all__ = [
     "loop_stable",
     "max_root",
     "mode_pairs",
+    "pd_sensitivity",
     "s_loop_condition",
     "worst_bound",
 ]
@@ -210,3 +211,26 @@ def s_loop_condition(
         f"delay {delay} periods and the surface's slope a = φ'·Tc up to {a_max:.3g}: the exact bound is "
         f"{bound:.4g} (roots of the loop polynomial inside the unit circle; |root| = {worst:.4g} here)"
     )
+
+
+def pd_sensitivity(bandwidth: float, period: float, delay: int = 0, *, points: int = 20000) -> tuple[float, float, float]:
+    """(max |S|, the frequency of the max [Hz], the lowest frequency with |S| > 1 [Hz]) of a sampled PD mode.
+
+    One unit-mass mode q̈ = u under zero-order hold, u_i = −Kp·q_(i−d) − Kd·q̇_(i−d) with the budget's
+    Kd = ω_b, Kp = (ω_b/2)² (measured q̇, d periods of delay): the open loop
+    L(z) = z^(−d)·K·(zI − A)⁻¹·B, A = [[1, Tc], [0, 1]], B = [Tc²/2, Tc], and S = 1/(1 + L) on
+    z = e^(jθ), θ in (0, π]. S is the trial-to-trial factor of learning from the feedback (m_(k+1) = u_k).
+    """
+    if not (math.isfinite(bandwidth) and bandwidth > 0 and math.isfinite(period) and period > 0):
+        raise ParameterError(f"bandwidth and period must be > 0, got {bandwidth!r}, {period!r}")
+    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
+        raise ParameterError(f"delay must be an integer >= 0 [periods], got {delay!r}")
+    theta = np.linspace(math.pi / points, math.pi, points)
+    z = np.exp(1j * theta)
+    kp, kd, tc = 0.25 * bandwidth**2, bandwidth, period
+    # K·(zI − A)⁻¹·B with (zI − A)⁻¹ = [[1/(z−1), Tc/(z−1)²], [0, 1/(z−1)]]
+    loop = (kp * (tc * tc / 2 / (z - 1) + tc * tc / (z - 1) ** 2) + kd * tc / (z - 1)) * z ** (-delay)
+    s = np.abs(1.0 / (1.0 + loop))
+    above = np.nonzero(s > 1.0)[0]
+    hz = theta / (2.0 * math.pi * tc)
+    return float(s.max()), float(hz[int(s.argmax())]), float(hz[above[0]]) if above.size else math.inf
