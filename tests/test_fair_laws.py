@@ -302,3 +302,44 @@ def test_every_budgeted_law_runs_digital_trials_without_divergence_or_saturation
     worst = result.mae_after_ts.max(axis=1)
     learns = name not in ("pd", "computed_torque")
     assert worst[-1] <= (2e-4 if learns else 1e-2) and worst[-1] <= 1.5 * worst[2:].min() + 1e-5, worst
+
+
+# -- the exact multivariable S-loop check (Ka ≠ 0, any delay) ----------------------------------------
+def _det_p(G, A, a, d, z):
+    n = G.shape[0]
+    lead = z**d * (z - 1) ** 2 * (z - 1 + 1.0)
+    return np.linalg.det(lead * np.eye(n) + ((z - 1) + 0.5 * a * (z + 1)) * z * G + (z - 1) * ((z - 1) + a * z) * A)
+
+
+@pytest.mark.parametrize("d", [0, 1, 2])
+def test_the_companion_matrix_is_the_per_mode_polynomial_when_the_gains_commute(d):
+    from pdtilc_pin.laws.sampled_loop import loop_companion
+
+    G, A = np.diag([0.3, 0.1]), np.diag([0.5, 1.0 / 6.0])
+    radius = np.abs(np.linalg.eigvals(loop_companion(G, A, 0.05, d))).max()
+    assert radius == pytest.approx(max(max_root(0.3, 0.05, d, 0.5), max_root(0.1, 0.05, d, 1.0 / 6.0)), rel=1e-9)
+
+
+def test_the_d0_condition_is_tc_eig_of_m_plus_ka_inverse_ks_below_2_1_minus_mu_over_1_plus_mu():
+    """Ka ∝ Ks, a → 0: Tc·eig(M⁻¹·Ks) < 2(1 − μa), i.e. Tc·eig((M + Ka)⁻¹·Ks) < 2(1 − μa)/(1 + μa)."""
+    for mu_a in (0.0, 0.25, 0.5, 0.8):
+        assert loop_gain_bound(1e-6, 0, mu_a) == pytest.approx(2.0 * (1.0 - mu_a), abs=1e-4)
+
+
+def test_the_exact_check_decides_a_non_commuting_pair_the_per_mode_rule_gets_wrong():
+    """M, Ks, Ka with M⁻¹·Ks and M⁻¹·Ka not sharing eigenvectors (found by a seeded search, d = 0, a = 0.05)."""
+    from pdtilc_pin.laws.sampled_loop import loop_companion, mode_pairs, s_loop_condition, spectral_radius
+
+    M = np.array([[2.2674686787246254, -0.2950397989574618], [-0.2950397989574618, 3.058417440172652]])
+    Ks, Ka = np.diag([1356.606735463113, 545.526842798896]), np.diag([0.6565599942552067, 2.1931308874755])
+    G, A = 1e-3 * np.linalg.solve(M, Ks), np.linalg.solve(M, Ka)
+    assert not np.allclose(G @ A, A @ G)
+    roots = np.linalg.eigvals(loop_companion(G, A, 0.05, 0))
+    assert len(roots) == 2 * 3
+    for z in roots:  # the companion's eigenvalues are the latent roots of the matrix polynomial
+        assert abs(_det_p(G, A, 0.05, 0, z)) < 1e-9 * max(1.0, abs(z) ** 6)
+    per_mode = max(max_root(1e-3 * s, 0.05, 0, a) for s, a in mode_pairs(M, Ks, Ka))
+    assert per_mode > 1.06 and spectral_radius(M, Ks, Ka, 1e-3, 0.05) < 0.95  # measured 1.066 / 0.946
+    assert s_loop_condition(M, Ks, Ka, 1e-3, a_max=0.05) == ""
+    message = s_loop_condition(M, 3.0 * Ks, Ka, 1e-3, a_max=0.05)
+    assert "unstable" in message and "μ = eig(M⁻¹·Ka)" in message

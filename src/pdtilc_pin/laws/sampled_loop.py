@@ -39,9 +39,11 @@ __all__ = [
     "loop_polynomial",
     "loop_stable",
     "max_root",
+    "loop_companion",
     "mode_pairs",
     "pd_sensitivity",
     "s_loop_condition",
+    "spectral_radius",
     "worst_bound",
 ]
 
@@ -159,6 +161,50 @@ def chatter_threshold(slope_coefficient: float, lam: float, g: float, d: int = 0
     return (slope_coefficient / lo) ** (1.0 / lam)
 
 
+def loop_companion(G: np.ndarray, A: np.ndarray, a: float, d: int = 0, beta: float = 1.0) -> np.ndarray:
+    """The block companion matrix ((d + 3)·n square) of the multivariable sampled S-loop at one configuration.
+
+    With G = Tc·M⁻¹·Ks and A = M⁻¹·Ka (n×n, left-multiplying the joint vector, not necessarily
+    commuting) and one slope a on every joint, the loop's matrix polynomial is::
+
+        P(z) = z^d·(z − 1)²·(z − 1 + β)·I + [(z − 1) + (a/2)·(z + 1)]·(z − 1 + β)·G
+               + (z − 1)·[β·(z − 1) + a·(z − 1 + β)]·A,
+
+    monic of degree d + 3; its latent roots (det P(z) = 0) are the eigenvalues of this matrix, so the
+    loop is stable iff its spectral radius is < 1. Per mode (G, A sharing eigenvectors) det P factors
+    into :func:`loop_polynomial`'s scalar P.
+    """
+    _check(0.0, a, d, 0.0, beta)
+    G, A = np.asarray(G, dtype=float), np.asarray(A, dtype=float)
+    n = G.shape[0]
+    if G.shape != (n, n) or A.shape != (n, n):
+        raise ParameterError(f"G and A must be square of one size, got {G.shape} and {A.shape}")
+    zm1, filt = np.array([1.0, -1.0]), np.array([1.0, beta - 1.0])
+    lead = np.polymul(np.polymul(np.polymul(zm1, zm1), filt), np.r_[1.0, np.zeros(d)])
+    on_g = np.polymul(np.array([1.0 + 0.5 * a, -1.0 + 0.5 * a]), filt)
+    on_a = np.polymul(zm1, np.polyadd(beta * zm1, a * filt))
+    m = d + 3
+
+    def coeff(poly: np.ndarray, power: int) -> float:  # coefficient of z^power, poly highest power first
+        k = len(poly) - 1 - power
+        return float(poly[k]) if 0 <= k < len(poly) else 0.0
+
+    blocks = [coeff(lead, j) * np.eye(n) + coeff(on_g, j) * G + coeff(on_a, j) * A for j in range(m)]
+    companion = np.zeros((m * n, m * n))
+    companion[: (m - 1) * n, n:] = np.eye((m - 1) * n)
+    for j in range(m):  # last block row: −C_0 … −C_(m−1)
+        companion[(m - 1) * n :, j * n : (j + 1) * n] = -blocks[j]
+    return companion
+
+
+def spectral_radius(mass: np.ndarray, Ks: np.ndarray, Ka: np.ndarray, period: float, a: float, d: int = 0,
+                    beta: float = 1.0) -> float:
+    """max |eig| of :func:`loop_companion` at M with G = Tc·M⁻¹·Ks, A = M⁻¹·Ka: the loop's growth per period."""
+    G = period * np.linalg.solve(mass, Ks)
+    A = np.linalg.solve(mass, Ka)
+    return float(np.max(np.abs(np.linalg.eigvals(loop_companion(G, A, a, d, beta)))))
+
+
 def mode_pairs(mass: np.ndarray, Ks: np.ndarray, Ka: np.ndarray) -> list[tuple[float, float]]:
     """(μs, μa) per mode at one M: paired exactly when Ka ∝ Ks (shared eigenvectors), else each μs with max μa."""
     mu_s = np.sort(np.linalg.eigvals(np.linalg.solve(mass, Ks)).real)
@@ -183,22 +229,30 @@ def s_loop_condition(
 ) -> str:
     """Empty when the sampled S-loop is stable at M for every slope a in (0, a_max], else why not ("; …").
 
-    The reason names μa = eig(M⁻¹·Ka) and its bound (1 with the backward-difference q̈, 2/β − 1
+    Decided by the spectral radius of :func:`loop_companion` (every Ks, Ka, commuting or not, any delay
+    d, on a log grid of one slope a shared by the joints) and μa = eig(M⁻¹·Ka) below the neutral bound;
+    for d = 0, a → 0 and Ka ∝ Ks this is Tc·eig((M + Ka)⁻¹·Ks) < 2·(1 − μa)/(1 + μa). The reason names μa = eig(M⁻¹·Ka) and its bound (1 with the backward-difference q̈, 2/β − 1
     with the filtered one), and the loop gains Tc·eig(M⁻¹·Ks) beside the exact bound at the
     worst slope.
     """
     neutral = 1.0 if beta == 1.0 else 2.0 / beta - 1.0
-    pairs = mode_pairs(np.asarray(mass, dtype=float), np.asarray(Ks, dtype=float), np.asarray(Ka, dtype=float))
+    mass, Ks, Ka = (np.asarray(x, dtype=float) for x in (mass, Ks, Ka))
     grid = np.geomspace(a_max * 1e-3, a_max, _A_GRID)
+    # The decision: the multivariable loop's companion matrix (exact for any Ks, Ka at this M and a uniform slope).
+    radius = max(spectral_radius(mass, Ks, Ka, period, float(a), delay, beta) for a in grid)
+    mu_a_all = np.linalg.eigvals(np.linalg.solve(mass, Ka)).real if np.any(Ka) else np.zeros(1)
+    if radius < 1.0 - 1e-12 and float(mu_a_all.max()) < neutral:
+        return ""
+    # The reason: the worst mode as the scalar analysis pairs them (μs with its μa; exact when Ka ∝ Ks).
+    pairs = mode_pairs(mass, Ks, Ka)
     bad = []
     for mu_s, mu_a in pairs:
         g = period * mu_s
         worst = max(max_root(g, float(a), delay, max(mu_a, 0.0), beta) for a in grid)
-        if worst >= 1.0 - 1e-12 or mu_a >= neutral:
-            bad.append((g, mu_a, worst))
-    if not bad:
-        return ""
+        bad.append((g, mu_a, worst))
     g, mu_a, worst = max(bad, key=lambda x: x[2])
+    mu_a = max(mu_a, float(mu_a_all.max()))
+    worst = max(worst, radius)
     estimate = "backward-difference" if beta == 1.0 else f"filtered (β = {beta:.4g})"
     if mu_a >= neutral:
         return (
