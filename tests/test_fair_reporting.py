@@ -215,7 +215,7 @@ def test_comparison_reports_model_use_bandwidth_and_plant_rho(digital_comparison
     np.testing.assert_allclose(real.rho_plant, abs(1 - 1 / 1.25), rtol=1e-9)  # γ = 1: |1 − γ/s| = 0.2
     assert by["pd"].rho_model == [] and by["pd"].model_use == "none"
     consistent = by["paper_consistent"]
-    assert consistent.model_use == "none" and len(consistent.rho_plant) == 2
+    assert consistent.model_use == "in the gains" and len(consistent.rho_plant) == 2
     assert np.all(np.array(consistent.rho_plant) > np.array(consistent.rho_model))  # heavier plant: smaller μ
     table = comparison_table(digital_comparison)
     head = table.splitlines()[0]

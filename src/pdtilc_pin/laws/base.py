@@ -316,8 +316,10 @@ class TrialModel:
             raise ParameterError(f"substeps must be an integer >= 1, got {self.substeps!r}")
         rows = (2 * self.grid.steps + 1, self.robot.nv)
         if np.shape(self.qd) != rows or np.shape(self.vd) != rows:
-            raise ShapeError(f"the reference of a TrialModel must be {rows} on the half-step grid, got "
-                             f"{np.shape(self.qd)} and {np.shape(self.vd)}")
+            raise ShapeError(
+                f"the reference of a TrialModel must be {rows} on the half-step grid, got "
+                f"{np.shape(self.qd)} and {np.shape(self.vd)}"
+            )
 
 
 class LearningLaw(ABC):
@@ -603,4 +605,3 @@ def model_rate_contraction(
         model_mass, plant_mass = model_mass + Ka, plant_mass + Ka
     nu = generalised_eigenvalues(model_mass, plant_mass)
     return np.max(np.abs(1.0 - gamma * nu), axis=-1)
-

@@ -12,18 +12,25 @@ budget is therefore one number per arm and controller, the loop gain g::
     D_ii     = 1 / max_q (M⁻¹(q))_ii                         (the smallest effective inertia of joint i)
     K_v      = ω_b · D / max_q eig((M(q) + Ka)⁻¹·D)          so that max_q eig((M + Ka)⁻¹·K_v) = ω_b
 
-or, with ``shape="matrix"`` (:func:`harmonic_inertia`), the constant full matrix M̄ = (mean M(q)⁻¹)⁻¹,
-the mean along the reference (where the error after Ts is measured), in place of D: the same peak rate ω_b, but the gain carries the arm's coupling, so the slowest mode
-is not starved. Measured along the runs' references (min over q of min eig / max eig of M⁻¹·K_v):
-paper arm 0.17 (D) → 0.64 (M̄), UR5 0.05 → 0.55, Panda 0.004 → 0.035 (no constant matrix does better
-than 1/max_(q,q') eig(M(q)⁻¹·M(q')) = 0.041 there). A law using the matrix shape has the model's
-coupling in its gains (``model_use = "gains"``); the diagonal one only its per-joint scale.
-
 over the configurations the run visits (the controller's model M̂; Ka the law's own q̈ gain, 0 for
 most). A PD law takes K_d = K_v and a critically damped K_p = (ω_b/2)²·D_p (:meth:`FeedbackBudget.pd`);
 computed torque takes the acceleration-level K_d = ω_b, K_p = (ω_b/2)² (:meth:`FeedbackBudget.unit_pd`),
 whose velocity loop through M̂ has the same rate ω_b. Every law reports the ω_b it was given as
 :attr:`~.base.LearningLaw.feedback_bandwidth`.
+
+With ``shape="matrix"`` (:func:`harmonic_inertia`), the constant full matrix M̄ = (mean M(q)⁻¹)⁻¹,
+the mean along the reference (where the error after Ts is measured), in place of D: the same peak rate ω_b,
+but the gain carries the arm's coupling, so the slowest mode
+is not starved. Measured (benchmarks/fair_budget_study.json, "shapes": the slowest rate along the
+reference over the fastest anywhere the run goes): paper arm 0.17 (D) → 0.25 (M̄), UR5 0.048 → 0.15,
+Panda 0.0046 → 0.028 (no constant matrix does better along Panda's reference than
+1/max_(q,q') eig(M(q)⁻¹·M(q')) = 0.041). A law using the matrix shape has the model's
+coupling in its gains (``model_use = "gains"``); the diagonal one only its per-joint scale.
+
+What a learning law adds on a sampled controller (docs/digital.md, "Learning through the sampled
+loop"): its memory is projected onto the torque limit (:meth:`~.base.LearningLaw.next_memory`), and
+a law that learns from its feedback needs a Q-filter below the band where the sampled loop's
+|S| > 1 (:func:`~.sampled_loop.pd_sensitivity`: above 65 Hz at ω_b = 300 rad/s, Tc = 1 ms).
 """
 
 from __future__ import annotations

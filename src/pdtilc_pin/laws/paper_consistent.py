@@ -15,7 +15,8 @@ anywhere: not in the feedback, not in the update.
 Tuning rule (any arm, from M(q) along the run, the controller's model only to size the gains, once):
 
 - the gains' shape G: ``coupled = 1`` (default) the constant full matrix
-  M̄ = (mean M(q)⁻¹)⁻¹ along the reference (:func:`~.budget.harmonic_inertia`), ``coupled = 0`` the diagonal D, D_ii = 1 / max_q (M⁻¹)_ii;
+  M̄ = (mean M(q)⁻¹)⁻¹ along the reference (:func:`~.budget.harmonic_inertia`), ``coupled = 0`` the diagonal
+  D, D_ii = 1 / max_q (M⁻¹)_ii;
 - H2 = s·G, s such that max_q eig(M⁻¹·H2) = ``mu_a`` (default 0.5): inside the sampled neutral-type
   bound μ < 1 (backward-difference q̈; < 2/β − 1 filtered);
 - H1 = the shared budget's K_v (:class:`~.budget.FeedbackBudget` with Ka = H2 and the same shape): the
@@ -23,11 +24,12 @@ Tuning rule (any arm, from M(q) along the run, the controller's model only to si
 
 Why the matrix shape: a diagonal gain sized so that the fastest mode of M⁻¹·K stays at ω_b starves
 the heavy joints on an arm with strong coupling. On Panda (joints 1 and 3 near-aligned along the
-reference) min/max eig(M⁻¹·K) is 0.004 with D and 0.04 with M̄; measured (benchmarks/consistent_evidence.py,
+reference) min/max eig(M⁻¹·K) is 0.0046 with D and 0.028 with M̄; measured (benchmarks/consistent_evidence.py,
 digital, noise 1e-4, 30 trials) the diagonal shape left Panda's worst mean |e| after Ts at 0.2 rad at trial
 30, the matrix shape holds ≤ 1e-4 rad from trial 6 to 30 (9.0e-5 at trial 30; 4.4e-2 at trial 3: no
-constant gain gives Panda's slowest mode more than 1/24.5 of ω_b, the spread of M(q) along its
-reference). Paper arm and UR5: ≤ 1e-4 rad from trial 3 (8.1e-5, 8.2e-5 at trial 30). M̄ is a constant model of the arm's coupling in the gains:
+constant gain gives Panda's slowest mode more than 1/24.4 of ω_b, the spread of M(q) along its
+reference). Paper arm and UR5: ≤ 1e-4 rad from trial 3 (8.1e-5, 8.2e-5 at trial 30). M̄ is a constant model
+of the arm's coupling in the gains:
 ``model_use = "gains"`` (the diagonal shape, like every budgeted law, only scales each joint: ``"none"``).
 - Q-filter 5 Hz: measured (benchmarks/consistent_evidence.py, UR5, noise 1e-4, 30 trials) with 10 Hz the
   worst mean |e| after Ts rose from 9.1e-5 (trial 4) to 3.2e-3 rad (trial 30); with 5 Hz it stays at
@@ -94,7 +96,9 @@ class SignConsistentPDILC(LearningLaw):
         "H2": GAIN,
         "mu_a": ParamSpec("number", doc="max eig(M⁻¹·H2) along the run (< 1 for a backward-difference q̈)"),
         "loop_gain": ParamSpec("number", lo=0.0, hi=2.0, doc="Tc·max eig((M + H2)⁻¹·H1)"),
-        "coupled": ParamSpec("integer", lo=0, lo_open=False, hi=1, doc="1: gains shaped by M̄ (full); 0: by D (diagonal)"),
+        "coupled": ParamSpec(
+            "integer", lo=0, lo_open=False, hi=1, doc="1: gains shaped by M̄ (full); 0: by D (diagonal)"
+        ),
         **Q_FILTER_SPECS,
     }
     together = (("H1", "H2"),)

@@ -180,9 +180,9 @@ def loop_companion(G: np.ndarray, A: np.ndarray, a: float, d: int = 0, beta: flo
     if G.shape != (n, n) or A.shape != (n, n):
         raise ParameterError(f"G and A must be square of one size, got {G.shape} and {A.shape}")
     zm1, filt = np.array([1.0, -1.0]), np.array([1.0, beta - 1.0])
-    lead = np.polymul(np.polymul(np.polymul(zm1, zm1), filt), np.r_[1.0, np.zeros(d)])
-    on_g = np.polymul(np.array([1.0 + 0.5 * a, -1.0 + 0.5 * a]), filt)
-    on_a = np.polymul(zm1, np.polyadd(beta * zm1, a * filt))
+    lead = np.asarray(np.polymul(np.polymul(np.polymul(zm1, zm1), filt), np.r_[1.0, np.zeros(d)]), dtype=float)
+    on_g = np.asarray(np.polymul(np.array([1.0 + 0.5 * a, -1.0 + 0.5 * a]), filt), dtype=float)
+    on_a = np.asarray(np.polymul(zm1, np.polyadd(beta * zm1, a * filt)), dtype=float)
     m = d + 3
 
     def coeff(poly: np.ndarray, power: int) -> float:  # coefficient of z^power, poly highest power first
@@ -197,9 +197,10 @@ def loop_companion(G: np.ndarray, A: np.ndarray, a: float, d: int = 0, beta: flo
     return companion
 
 
-def spectral_radius(mass: np.ndarray, Ks: np.ndarray, Ka: np.ndarray, period: float, a: float, d: int = 0,
-                    beta: float = 1.0) -> float:
-    """max |eig| of :func:`loop_companion` at M with G = Tc·M⁻¹·Ks, A = M⁻¹·Ka: the loop's growth per period."""
+def spectral_radius(
+    mass: np.ndarray, Ks: np.ndarray, Ka: np.ndarray, period: float, a: float, d: int = 0, beta: float = 1.0
+) -> float:
+    """Max |eig| of :func:`loop_companion` at M with G = Tc·M⁻¹·Ks, A = M⁻¹·Ka: the loop's growth per period."""
     G = period * np.linalg.solve(mass, Ks)
     A = np.linalg.solve(mass, Ka)
     return float(np.max(np.abs(np.linalg.eigvals(loop_companion(G, A, a, d, beta)))))
@@ -231,7 +232,8 @@ def s_loop_condition(
 
     Decided by the spectral radius of :func:`loop_companion` (every Ks, Ka, commuting or not, any delay
     d, on a log grid of one slope a shared by the joints) and μa = eig(M⁻¹·Ka) below the neutral bound;
-    for d = 0, a → 0 and Ka ∝ Ks this is Tc·eig((M + Ka)⁻¹·Ks) < 2·(1 − μa)/(1 + μa). The reason names μa = eig(M⁻¹·Ka) and its bound (1 with the backward-difference q̈, 2/β − 1
+    for d = 0, a → 0 and Ka ∝ Ks this is Tc·eig((M + Ka)⁻¹·Ks) < 2·(1 − μa)/(1 + μa). The reason names μa =
+    eig(M⁻¹·Ka) and its bound (1 with the backward-difference q̈, 2/β − 1
     with the filtered one), and the loop gains Tc·eig(M⁻¹·Ks) beside the exact bound at the
     worst slope.
     """
@@ -267,7 +269,9 @@ def s_loop_condition(
     )
 
 
-def pd_sensitivity(bandwidth: float, period: float, delay: int = 0, *, points: int = 20000) -> tuple[float, float, float]:
+def pd_sensitivity(
+    bandwidth: float, period: float, delay: int = 0, *, points: int = 20000
+) -> tuple[float, float, float]:
     """(max |S|, the frequency of the max [Hz], the lowest frequency with |S| > 1 [Hz]) of a sampled PD mode.
 
     One unit-mass mode q̈ = u under zero-order hold, u_i = −Kp·q_(i−d) − Kd·q̇_(i−d) with the budget's
