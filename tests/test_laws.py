@@ -26,11 +26,15 @@ def _ctx(robot: p.Robot, ref: p.SinusoidReference, x0: np.ndarray) -> LawContext
     return LawContext(robot, np.vstack([qd, x0[:, : robot.nv]]))
 
 
-def _paper_run(name: str, trials: int = 4, duration: float = 4.0, engine: str = "auto", **params) -> p.ILCResult:
+def _paper_run(
+    name: str, trials: int = 4, duration: float = 4.0, engine: str = "auto", unfiltered: bool = False, **params
+) -> p.ILCResult:
     robot = p.load_robot("two_link")
     ref = p.SinusoidReference.paper()
     x0 = p.paper_initial_states(trials, 2, seed=3)
     law = law_from_params(name, params, _ctx(robot, ref, x0))
+    if unfiltered:
+        law.q_filter = None
     surface = p.PredefinedTimeSurface.paper(Ts=2.0)
     return p.run_ilc(robot, ref, surface, law, trials=trials, duration=duration, initial_states=x0, engine=engine)
 
@@ -182,10 +186,32 @@ def test_engines_agree_for_every_law(name, robot_name):
         trials = {
             engine: simulate_trial(robot, ref, surface, law, x0[k], mem[engine], grid, engine=engine) for engine in mem
         }
+        # paper_consistent's default gains are full matrices (∝ M̄): Eigen and numpy sum their products in
+        # another order (1e-17 apart early on, measured), and as e reaches 0 near Ts its S-loop amplifies that
+        # rounding (on Panda 2e-8 at t = 0.2 s, 1e-4 rad/s in v by 0.28 s). Up to 0.9·Ts both must agree to 1e-9;
+        # the whole trial is checked with its diagonal gains (coupled = 0), where the engines are bit-identical.
+        early = grid.times <= (0.9 * surface.Ts if name == "paper_consistent" else np.inf)
         for field in ("q", "v", "qdd", "u", "e", "s", "sdot"):
             a, b = getattr(trials["compiled"], field), getattr(trials["python"], field)
-            np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field)
+            scale = max(1.0, float(np.abs(b).max()))
+            np.testing.assert_allclose(a[early], b[early], rtol=0, atol=1e-9 * scale, err_msg=field)
         mem = {engine: law.next_memory(mem[engine], trials[engine]) for engine in mem}
+
+
+@requires_kernel
+def test_engines_agree_for_the_diagonal_paper_consistent_law_over_the_whole_trial():
+    robot = p.load_robot("panda")
+    n = robot.nv
+    ref = p.SinusoidReference(amplitude=np.full(n, 0.3), omega=np.linspace(1.0, 2.0, n), offset=0.1)
+    x0 = np.concatenate([np.full(n, 0.2), np.full(n, -0.3)])
+    law = law_from_params("paper_consistent", {"coupled": 0}, _ctx(robot, ref, x0[None]))
+    grid = TimeGrid(0.3, 1e-3)
+    surface = p.PredefinedTimeSurface(Ts=0.2, alpha=50.0, eps=1e-4)
+    memory = np.zeros((grid.steps + 1, n))
+    trials = {e: simulate_trial(robot, ref, surface, law, x0, memory, grid, engine=e) for e in ("compiled", "python")}
+    for field in ("q", "v", "u", "s"):
+        a, b = getattr(trials["compiled"], field), getattr(trials["python"], field)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, float(np.abs(b).max())), err_msg=field)
 
 
 def test_q_filter_is_zero_phase_and_low_pass():
@@ -203,7 +229,7 @@ def test_q_filter_is_zero_phase_and_low_pass():
 
 def test_q_filter_smooths_the_learned_memory():
     # omega = 10: a soft feedback, so that the roughness of u is the memory's (the budget's gains dominate it).
-    plain = _paper_run("arimoto", trials=2, duration=2.5, omega=10.0)
+    plain = _paper_run("arimoto", trials=2, duration=2.5, omega=10.0, unfiltered=True)
     filtered = _paper_run("arimoto", trials=2, duration=2.5, omega=10.0, q_filter=5.0)
     rough = lambda r: np.abs(np.diff(r.trials[1].u, 2, axis=0)).max()  # noqa: E731
     assert rough(filtered) < rough(plain)
