@@ -229,7 +229,9 @@ def run_setup(
     if law.needs_linearisation:
         law.bind(trial_model(setup))
     memory = np.zeros((grid.steps + 1, n))
-    limit = None if setup.digital is None else setup.digital.torque_limit  # the memory's anti-windup bound
+    # the memory's anti-windup bound: the actuator's torque limit, for a torque-interface law only
+    torque_law = getattr(law, "interface", "torque") == "torque"
+    limit = setup.digital.torque_limit if setup.digital is not None and torque_law else None
     first = 1
     if resume is not None:
         _resume_into(result, resume, x0s, grid, n)
