@@ -68,7 +68,7 @@ __all__ = ["DEFAULT_MU_A", "SignConsistentPDILC"]
 
 DEFAULT_MU_A = 0.5
 """Default max eig(M⁻¹·H2) along the run: half the backward-difference bound 1. Measured (UR5, digital,
-noise 1e-4): 0.25 reached 1.1e-4 rad at trial 3, 0.5 reached 8.5e-5 rad."""
+noise 1e-4, with the diagonal gains): 0.25 reached 1.1e-4 rad at trial 3, 0.5 reached 8.5e-5 rad."""
 DEFAULT_Q_FILTER_HZ = 5.0
 """Default Q-filter cutoff [Hz] (10 Hz drifted on UR5 with noise: module docstring)."""
 DEFAULT_Q_FILTER = QFilter(DEFAULT_Q_FILTER_HZ)
