@@ -187,9 +187,12 @@ def test_engines_agree_for_every_law(name, robot_name):
             engine: simulate_trial(robot, ref, surface, law, x0[k], mem[engine], grid, engine=engine) for engine in mem
         }
         # paper_consistent's default gains are full matrices (∝ M̄): Eigen and numpy sum their products in
-        # another order (1e-17 apart early on, measured), and as e reaches 0 near Ts its S-loop amplifies that
-        # rounding (on Panda 2e-8 at t = 0.2 s, 1e-4 rad/s in v by 0.28 s). Up to 0.9·Ts both must agree to 1e-9;
-        # the whole trial is checked with its diagonal gains (coupled = 0), where the engines are bit-identical.
+        # another order (1e-17 apart early on, measured). On Panda this law tracks closely enough after Ts
+        # (trial 1: max |e| 1.8e-4 rad, 1.3e-3 with diagonal gains) for the exact surface's uncapped slope
+        # φ'(e) to make trial 2 locally unstable: a 1e-13 relative change of the memory grows to 5.5e-4 rad/s
+        # in v by t = 0.3 s (6.5e-14 with diagonal gains; measured, docs/digital.md "The slope is not capped
+        # inside S"). So up to 0.9·Ts the engines must agree to 1e-9; the whole trial is checked with the
+        # diagonal gains (coupled = 0), where the engines are bit-identical.
         early = grid.times <= (0.9 * surface.Ts if name == "paper_consistent" else np.inf)
         for field in ("q", "v", "qdd", "u", "e", "s", "sdot"):
             a, b = getattr(trials["compiled"], field), getattr(trials["python"], field)
