@@ -35,14 +35,14 @@ def _ctx(robot: p.Robot, **kw) -> LawContext:
 def test_every_law_states_its_model_use_and_every_fair_law_gets_the_same_bandwidth(two_link):
     ctx = _ctx(two_link)
     laws = {name: law_from_params(name, {}, ctx) for name in LAWS}
-    assert MODEL_USES == ("none", "update", "feedforward")
+    assert MODEL_USES == ("none", "gains", "update", "feedforward")
     assert {name: law.model_use for name, law in laws.items()} == {
         "paper": "none",
         "arimoto": "none",
         "pd": "none",
         "computed_torque": "feedforward",
         "realisable": "feedforward",
-        "paper_consistent": "none",
+        "paper_consistent": "gains",
         "arimoto_inverse": "update",
         "ct_ilc": "feedforward",
         "gradient": "update",
@@ -65,6 +65,27 @@ def test_ablations_change_what_the_law_uses(two_link):
     }
     assert list(uses.values()) == ["feedforward", "feedforward", "update", "none"]
     assert law_from_params("arimoto_inverse", {"gamma": 0.0}, ctx).model_use == "none"
+    assert law_from_params("paper_consistent", {"coupled": 0}, ctx).model_use == "none"
+
+
+def test_the_coupled_budget_shape_is_the_harmonic_mean_at_the_same_peak_rate(two_link):
+    """K_v ∝ M̄ = (mean M⁻¹)⁻¹ along the reference, max eig((M + Ka)⁻¹·K_v) = ω_b over every configuration."""
+    from pdtilc_pin.laws.budget import FeedbackBudget, harmonic_inertia
+
+    ctx = _ctx(two_link)
+    masses = ctx.masses()
+    mbar = np.linalg.inv(np.mean([np.linalg.inv(m) for m in masses], axis=0))
+    np.testing.assert_allclose(harmonic_inertia(masses), mbar, rtol=1e-12)
+    for shape in ("diagonal", "matrix"):
+        budget = FeedbackBudget.from_context(ctx, shape=shape)
+        rates = np.array([np.linalg.eigvals(np.linalg.solve(m, budget.velocity_gain())).real for m in masses])
+        assert rates.max() == pytest.approx(budget.bandwidth, rel=1e-9)
+        assert rates.min() > (0.6 if shape == "matrix" else 0.15) * budget.bandwidth  # measured 0.64 / 0.17
+    with pytest.raises(p.ParameterError, match="shape must be one of"):
+        FeedbackBudget.from_context(ctx, shape="round")
+    law = law_from_params("paper_consistent", {}, ctx)
+    ratio = law.H1 / law.H2  # H1 ∝ H2 ∝ M̄: the S-loop's modes pair exactly
+    np.testing.assert_allclose(ratio, ratio[0, 0], rtol=1e-9)
 
 
 def test_learning_off_keeps_the_memory_at_zero(two_link):
@@ -229,3 +250,96 @@ def test_realisable_memory_learns_the_disturbance_only(two_link):
     d = np.array([paper_disturbance(ti) for ti in t])
     middle = (t > 0.5) & (t < 2.5)
     np.testing.assert_allclose(memory[middle], -d[middle], rtol=0, atol=0.25)
+
+
+# -- learning through the sampled loop (item 2 of the review) ---------------------------------------
+def test_learning_from_the_feedback_grows_where_the_sampled_sensitivity_exceeds_one():
+    """S = 1/(1 + L) of the budget's PD mode: at Nyquist (z = −1) L = −ω_b·Tc/2 exactly, so max|S| = 1/(1 − g/2)."""
+    from pdtilc_pin.laws.sampled_loop import pd_sensitivity
+
+    peak, f_peak, f_cross = pd_sensitivity(300.0, 1e-3)
+    assert peak == pytest.approx(1.0 / (1.0 - 0.15), rel=1e-6) and f_peak == pytest.approx(500.0)
+    assert 60.0 < f_cross < 70.0  # measured 65.3 Hz
+    delayed, _, cross_delayed = pd_sensitivity(300.0, 1e-3, delay=1)
+    assert delayed > peak and cross_delayed < f_cross  # measured 1.61 above 40.4 Hz
+    weak, _, _ = pd_sensitivity(30.0, 1e-3)
+    assert 1.0 < weak < peak  # every sampled PD has |S| > 1 somewhere (Bode), less with less bandwidth
+
+
+def test_the_memory_is_projected_onto_the_torque_limit(two_link):
+    law = law_from_params("arimoto", {}, _ctx(two_link))
+    law.q_filter = None
+    t = np.linspace(0.0, 1.0, 11)
+    e = np.tile([[1.0, -1.0]], (11, 1))
+    trial = p.Trial(t=t, q=e, v=e, qdd=e, u=e, e=e, edot=e, s=e, sdot=e, rho=t, x0=np.zeros(4), s0=np.zeros(2))
+    free = law.next_memory(np.zeros((11, 2)), trial)
+    assert np.abs(free).max() > 1e4  # Kp·e with the budget's stiff gains
+    bounded = law.next_memory(np.zeros((11, 2)), trial, limit=(50.0, 5.0))
+    np.testing.assert_array_equal(bounded, np.clip(free, [-50.0, -5.0], [50.0, 5.0]))
+    np.testing.assert_array_equal(law.next_memory(np.zeros((11, 2)), trial, limit=math.inf), free)
+
+
+@pytest.mark.parametrize("name", ["arimoto", "arimoto_inverse", "pd", "computed_torque", "realisable", "ct_ilc",
+                                  "paper_consistent"])
+def test_every_budgeted_law_runs_digital_trials_without_divergence_or_saturation(two_link, name):
+    """Paper arm, digital, noise 1e-4, the paper's random states (±5 rad, ±5 rad/s), 6 trials of 3 s (Ts = 2 s).
+
+    The budget's 300 rad/s PD saturates in the first samples (Kp·e0 ≫ 1e4 N·m for e0 of radians); after
+    1 s no sample may reach the limit, and the error after Ts must not grow (the memory's anti-windup and
+    the Q-filter: without them ``arimoto`` went from 7e-8 to 2.96 rad at trial 10 of the paper's config).
+    """
+    trials = 6
+    x0 = p.paper_initial_states(trials, 2, seed=3)
+    ctx = LawContext(two_link, np.vstack([sample_reference(REF, np.linspace(0, 3, 100), 2)[0], x0[:, :2]]))
+    law = law_from_params(name, {}, ctx)
+    limit = tuple(two_link.effort_limits)
+    result = p.run_ilc(
+        two_link, REF, p.PredefinedTimeSurface.paper(Ts=2.0), law, trials=trials, duration=3.0, initial_states=x0,
+        digital=DigitalSettings(noise_q=1e-4, noise_v=1e-4, torque_limit=limit),
+    )
+    late = max(float(np.abs(trial.u[trial.t >= 1.0]).max()) for trial in result.trials)
+    assert late < 0.1 * min(limit), late  # measured ≤ 200 N·m against 1e4
+    worst = result.mae_after_ts.max(axis=1)
+    learns = name not in ("pd", "computed_torque")
+    assert worst[-1] <= (2e-4 if learns else 1e-2) and worst[-1] <= 1.5 * worst[2:].min() + 1e-5, worst
+
+
+# -- the exact multivariable S-loop check (Ka ≠ 0, any delay) ----------------------------------------
+def _det_p(G, A, a, d, z):
+    n = G.shape[0]
+    lead = z**d * (z - 1) ** 2 * (z - 1 + 1.0)
+    return np.linalg.det(lead * np.eye(n) + ((z - 1) + 0.5 * a * (z + 1)) * z * G + (z - 1) * ((z - 1) + a * z) * A)
+
+
+@pytest.mark.parametrize("d", [0, 1, 2])
+def test_the_companion_matrix_is_the_per_mode_polynomial_when_the_gains_commute(d):
+    from pdtilc_pin.laws.sampled_loop import loop_companion
+
+    G, A = np.diag([0.3, 0.1]), np.diag([0.5, 1.0 / 6.0])
+    radius = np.abs(np.linalg.eigvals(loop_companion(G, A, 0.05, d))).max()
+    assert radius == pytest.approx(max(max_root(0.3, 0.05, d, 0.5), max_root(0.1, 0.05, d, 1.0 / 6.0)), rel=1e-9)
+
+
+def test_the_d0_condition_is_tc_eig_of_m_plus_ka_inverse_ks_below_2_1_minus_mu_over_1_plus_mu():
+    """Ka ∝ Ks, a → 0: Tc·eig(M⁻¹·Ks) < 2(1 − μa), i.e. Tc·eig((M + Ka)⁻¹·Ks) < 2(1 − μa)/(1 + μa)."""
+    for mu_a in (0.0, 0.25, 0.5, 0.8):
+        assert loop_gain_bound(1e-6, 0, mu_a) == pytest.approx(2.0 * (1.0 - mu_a), abs=1e-4)
+
+
+def test_the_exact_check_decides_a_non_commuting_pair_the_per_mode_rule_gets_wrong():
+    """M, Ks, Ka with M⁻¹·Ks and M⁻¹·Ka not sharing eigenvectors (found by a seeded search, d = 0, a = 0.05)."""
+    from pdtilc_pin.laws.sampled_loop import loop_companion, mode_pairs, s_loop_condition, spectral_radius
+
+    M = np.array([[2.2674686787246254, -0.2950397989574618], [-0.2950397989574618, 3.058417440172652]])
+    Ks, Ka = np.diag([1356.606735463113, 545.526842798896]), np.diag([0.6565599942552067, 2.1931308874755])
+    G, A = 1e-3 * np.linalg.solve(M, Ks), np.linalg.solve(M, Ka)
+    assert not np.allclose(G @ A, A @ G)
+    roots = np.linalg.eigvals(loop_companion(G, A, 0.05, 0))
+    assert len(roots) == 2 * 3
+    for z in roots:  # the companion's eigenvalues are the latent roots of the matrix polynomial
+        assert abs(_det_p(G, A, 0.05, 0, z)) < 1e-9 * max(1.0, abs(z) ** 6)
+    per_mode = max(max_root(1e-3 * s, 0.05, 0, a) for s, a in mode_pairs(M, Ks, Ka))
+    assert per_mode > 1.06 and spectral_radius(M, Ks, Ka, 1e-3, 0.05) < 0.95  # measured 1.066 / 0.946
+    assert s_loop_condition(M, Ks, Ka, 1e-3, a_max=0.05) == ""
+    message = s_loop_condition(M, 3.0 * Ks, Ka, 1e-3, a_max=0.05)
+    assert "unstable" in message and "μ = eig(M⁻¹·Ka)" in message

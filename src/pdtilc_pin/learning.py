@@ -230,12 +230,15 @@ def run_setup(
     if law.needs_linearisation:
         law.bind(trial_model(setup))
     memory = np.zeros((grid.steps + 1, n))
+    # the memory's anti-windup bound: the actuator's torque limit, for a torque-interface law only
+    torque_law = getattr(law, "interface", "torque") == "torque"
+    limit = setup.digital.torque_limit if setup.digital is not None and torque_law else None
     first = 1
     if resume is not None:
         _resume_into(result, resume, x0s, grid, n)
         first = len(resume) + 1
         for trial in result.trials:  # the memory as the law's update built it, trial by trial
-            memory = law.next_memory(memory, trial)
+            memory = law.next_memory(memory, trial, limit=limit)
     guarded = dataclasses.replace(setup, disturbance=guard_disturbance(disturbance))
     for k in range(first, int(trials) + 1):
         try:
@@ -262,7 +265,7 @@ def run_setup(
             )
         result.append(trial, metrics)
         try:
-            memory = law.next_memory(memory, trial)
+            memory = law.next_memory(memory, trial, limit=limit)
         except LinearisationError as err:  # the finished trials are kept
             raise LinearisationError(f"trial {k}: {err}", sample=err.sample, trial=k, partial=result) from err
         if progress:

@@ -56,9 +56,10 @@ __all__ = [
 ]
 
 
-MODEL_USES = ("none", "update", "feedforward")
-"""How a law uses the controller's model M̂, ĥ (:attr:`LearningLaw.model_use`): not at all, only in the
-learning update between trials, or inside the trial as a feedforward (inverse dynamics in the loop)."""
+MODEL_USES = ("none", "gains", "update", "feedforward")
+"""How a law uses the controller's model M̂, ĥ (:attr:`LearningLaw.model_use`): not at all (at most a
+per-joint scale of its gains), as a constant coupled matrix M̄ in its gains, only in the learning update
+between trials, or inside the trial as a feedforward (inverse dynamics in the loop)."""
 
 
 def gain_matrix(value: Any, name: str, *, definite: bool = True, n: int | None = None) -> np.ndarray:
@@ -254,6 +255,8 @@ class LawContext:
         acceleration, cutoff: the controller's q̈ estimate (``"difference"`` or ``"filtered"``) and
             the filter's cutoff [Hz]; slope: the largest a = φ'_ε(e)·Tc the surface's capped φ' reaches
             (None: the surface's step-tied cap, :data:`~pdtilc_pin.surface.DEFAULT_STEP_GAIN`).
+        tracked: the configurations along the reference alone (rows of q), where a gain's shape is sized
+            (None: ``configurations``); stability margins are always sized over every configuration.
 
     """
 
@@ -265,10 +268,17 @@ class LawContext:
     acceleration: str = "difference"
     cutoff: float = 50.0
     slope: float | None = None
+    tracked: np.ndarray | None = None
 
     def masses(self) -> np.ndarray:
         """M(q) at every configuration (k × n × n)."""
         return np.array([self.robot.mass_matrix(q) for q in self.configurations])
+
+    def tracked_masses(self) -> np.ndarray:
+        """M(q) along the reference (``tracked``; every configuration when None) (k × n × n)."""
+        if self.tracked is None:
+            return self.masses()
+        return np.array([self.robot.mass_matrix(q) for q in self.tracked])
 
 
 TRIAL_MODES = ("ideal", "digital")
@@ -408,8 +418,16 @@ class LearningLaw(ABC):
     def update(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
         """The raw next memory u_{k+1} (samples × n) from u_k and trial k's arrays."""
 
-    def next_memory(self, memory: np.ndarray, trial: Trial) -> np.ndarray:
-        """u_{k+1}: :meth:`update`, then the Q-filter if one is set (zeros for a non-learning law)."""
+    def next_memory(self, memory: np.ndarray, trial: Trial, *, limit: Any = None) -> np.ndarray:
+        """u_{k+1}: :meth:`update`, then the Q-filter if one is set, then ±``limit`` (zeros for a non-learning law).
+
+        ``limit``: the actuator's |τ| bound per joint [N·m] (None or inf: none). The memory is projected onto
+        it (trial-domain anti-windup): where the command saturates, the error no longer responds to the
+        memory and an update m_{k+1} = m_k − Γ·e_k integrates without bound. Measured (paper arm, digital,
+        random x0 of ±5 rad, the budget's 300 rad/s PD saturating at 1e4 N·m for 20–400 samples after
+        t = 0): ``arimoto`` left 7e-8 rad at trial 9 for 2.96 rad at trial 10 without it, and holds 7e-8
+        rad with it (docs/digital.md, "Learning through the sampled loop").
+        """
         if not self.learns:
             return np.zeros_like(memory)
         nxt = np.asarray(self.update(memory, trial), dtype=float)
@@ -418,6 +436,10 @@ class LearningLaw(ABC):
         if self.q_filter is not None:
             dt = float(trial.t[1] - trial.t[0])
             nxt = self.q_filter.apply(nxt, dt)
+        if limit is not None:
+            bound = np.broadcast_to(np.asarray(limit, dtype=float), (nxt.shape[1],))
+            if np.any(np.isfinite(bound)):
+                nxt = np.clip(nxt, -bound, bound)
         return nxt
 
     # -- convergence -----------------------------------------------------------------
