@@ -204,9 +204,13 @@ def test_the_kernel_forms_m_only_where_rho_needs_it(name, monkeypatch):
     ((calls, arrays),) = runs
     form, R, samples = law.form(), law.rho_matrix(), grid.steps + 1
     measured = R is not None and law.rho_uses_mass
-    assert calls["aba"] == 4 * grid.steps + 1
-    assert calls["rnea"] == (4 * grid.steps + 1 if form.model else 0)
-    assert calls["crba"] == calls["eig"] == (samples if measured else 0)
+    stages = 4 * grid.steps + 1
+    k = np.asarray(form.K, dtype=float)
+    by_aba = not np.any(k - np.diag(np.diag(k)))  # a full q̈ gain K: (M − K)·q̈ = τ − h by crba + LU per stage
+    assert calls["aba"] == (stages if by_aba else 0)
+    assert calls["rnea"] == (stages if form.model else 0)
+    assert calls["crba"] == (0 if by_aba else stages) + (samples if measured else 0)
+    assert calls["eig"] == (samples if measured else 0)
     mu = arrays["mu"]
     if R is None:
         assert mu.shape == (samples, 0) and np.all(np.isnan(tc.rho))
