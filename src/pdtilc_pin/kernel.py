@@ -446,6 +446,30 @@ def lifted_pass(
     return getattr(module, name)(c(A, dtype=float), c(B, dtype=float), c(x, dtype=float), outputs, offset, samples)
 
 
+def lifted_norm_optimal(
+    A: np.ndarray,
+    B: np.ndarray,
+    e: np.ndarray,
+    u: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    S: np.ndarray,
+    w: np.ndarray,
+    outputs: int,
+    offset: int,
+    samples: int,
+) -> tuple[np.ndarray, int] | None:
+    """linearise.py's LiftedSystem.norm_optimal in the kernel: (Δu, −1 or the step whose solve failed), or None."""
+    module, _ = _load()
+    if module is None or not hasattr(module, "lifted_norm_optimal"):
+        return None
+    c = np.ascontiguousarray
+    du, bad = module.lifted_norm_optimal(
+        *(c(x, dtype=float) for x in (A, B, e, u, Q, R, S, w)), outputs, offset, samples
+    )
+    return np.asarray(du), int(bad)
+
+
 # -- failures: the one status → error map ------------------------------------------------------
 
 STATUS = {1: "diverged", 2: "M(q) − K singular", 3: "non-finite torque"}

@@ -486,8 +486,35 @@ class LiftedSystem:
 
         then ξ_0 = 0, Δu_j = −K_j·ξ_j − k_j, ξ_{j+1} = Ãξ_j + B̃Δu_j. O(J·nx³) time, O(J·n·nx) memory.
         ``e``: samples × p; ``u``: samples × n (the current memory, for S); rows without an input keep Δu = 0;
-        ``sample_weight``: w_i ≥ 0 per sample, Q_i = w_i·Q (None: 1 everywhere).
+        ``sample_weight``: w_i ≥ 0 per sample, Q_i = w_i·Q (None: 1 everywhere). In the kernel when it is
+        there (_kernel/linearise.cpp, the same algebra in the same order), else :meth:`norm_optimal_numpy`.
         """
+        n = self.n
+        S0 = np.zeros((n, n)) if S is None else S
+        w = np.ones(self.samples) if sample_weight is None else np.asarray(sample_weight, dtype=float)
+        backend = _kernel()
+        out = None if backend is None else backend.lifted_norm_optimal(self.A, self.B, e, u, Q, R, S0, w, *self._dims)
+        if out is None:
+            return self.norm_optimal_numpy(e, u, Q, R, S, sample_weight)
+        du, bad = out
+        if bad >= 0:
+            raise LinearisationError(
+                f"the norm-optimal Riccati sweep turned singular or non-finite at step {bad} (sample "
+                f"{bad + 1 - self.offset}): the weights R + S must keep R + S + B̃ᵀPB̃ invertible",
+                sample=int(bad + 1 - self.offset),
+            )
+        return du
+
+    def norm_optimal_numpy(
+        self,
+        e: np.ndarray,
+        u: np.ndarray,
+        Q: np.ndarray,
+        R: np.ndarray,
+        S: np.ndarray | None = None,
+        sample_weight: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """:meth:`norm_optimal` in numpy, the reference."""
         J, nx, n, pout, off = self.steps, self.A.shape[1], self.n, self.outputs, self.offset
         S = np.zeros((n, n)) if S is None else S
         CQC = np.zeros((nx, nx))

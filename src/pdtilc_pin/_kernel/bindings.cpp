@@ -333,6 +333,31 @@ Array lifted_adjoint(const Array& A, const Array& B, const Array& lam, int outpu
   return g;
 }
 
+// norm-optimal Δu on a lifted system (linearise.hpp lifted_norm_optimal); (du, bad step or −1).
+py::tuple lifted_norm_optimal(const Array& A, const Array& B, const Array& e, const Array& u, const Array& Q,
+                              const Array& R, const Array& S, const Array& w, int outputs, int offset,
+                              py::ssize_t samples) {
+  const auto d = lifted_dims(A, B);
+  if (outputs < 1 || outputs > d[1] || offset < 0 || offset > 1 || d[0] + 1 - offset > samples)
+    throw std::invalid_argument("kernel arguments outputs, offset, samples do not fit the lifted system");
+  const py::ssize_t p = outputs, n = d[2];
+  const double* ep = checked(e, {samples, p}, "e");
+  const double* up = checked(u, {samples, n}, "u");
+  const double* qp = checked(Q, {p, p}, "Q");
+  const double* rp = checked(R, {n, n}, "R");
+  const double* sp = checked(S, {n, n}, "S");
+  const double* wp = checked(w, {samples}, "w");
+  Array du({samples, n});
+  std::fill(du.mutable_data(), du.mutable_data() + samples * n, 0.0);
+  long bad;
+  {
+    py::gil_scoped_release release;
+    bad = pdtilc::lifted_norm_optimal(static_cast<int>(d[0]), static_cast<int>(d[1]), static_cast<int>(n), outputs,
+                                      offset, A.data(), B.data(), ep, up, qp, rp, sp, wp, du.mutable_data());
+  }
+  return py::make_tuple(du, bad);
+}
+
 void register_linearise(py::module_& m) {
   py::class_<pdtilc::Lineariser>(m, "Lineariser", "The controller's model, and the linearisation of a finished trial")
       .def(py::init(&make_lineariser), py::arg("parents"), py::arg("types"), py::arg("axes"), py::arg("placements"),
@@ -345,6 +370,9 @@ void register_linearise(py::module_& m) {
            py::arg("Gp"), py::arg("Gd"), py::arg("dt"), py::arg("disturbance") = py::none());
   m.def("lifted_forward", &lifted_forward, py::arg("A"), py::arg("B"), py::arg("du"), py::arg("outputs"),
         py::arg("offset"), py::arg("samples"));
+  m.def("lifted_norm_optimal", &lifted_norm_optimal, py::arg("A"), py::arg("B"), py::arg("e"), py::arg("u"),
+        py::arg("Q"), py::arg("R"), py::arg("S"), py::arg("w"), py::arg("outputs"), py::arg("offset"),
+        py::arg("samples"));
   m.def("lifted_adjoint", &lifted_adjoint, py::arg("A"), py::arg("B"), py::arg("lam"), py::arg("outputs"),
         py::arg("offset"), py::arg("samples"));
 }

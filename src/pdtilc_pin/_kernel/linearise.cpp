@@ -15,7 +15,10 @@
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba-derivatives.hpp>
 
+#include <Eigen/LU>
+
 #include <stdexcept>
+#include <vector>
 
 #include "linearise.hpp"
 #include "model.hpp"
@@ -217,6 +220,62 @@ void lifted_adjoint(int J, int nx, int n, int p, int offset, const double* A, co
     next.noalias() = Aj.transpose() * mu;
     mu.swap(next);
   }
+}
+
+long lifted_norm_optimal(int J, int nx, int n, int p, int offset, const double* A, const double* B, const double* e,
+                         const double* u, const double* Q, const double* R, const double* S, const double* w,
+                         double* du) {
+  const Eigen::Map<const RowMat> Qm(Q, p, p), Rm(R, n, n), Sm(S, n, n);
+  Mat CQC = Mat::Zero(nx, nx);
+  CQC.topLeftCorner(p, p) = Qm;
+  std::vector<double> Kg(static_cast<size_t>(J) * n * nx), kg(static_cast<size_t>(J) * n);
+  const auto err = [&](int row) { return Eigen::Map<const Vec>(e + static_cast<long>(row) * p, p); };
+  Mat P = w[J - offset] * CQC, PB(nx, n), H(n, n), L(n, nx), rhs(n, nx + 1), sol(n, nx + 1), T(nx, nx);
+  Vec pv = Vec::Zero(nx), tmp(nx);
+  pv.head(p) = w[J - offset] * (Qm * err(J - offset));
+  const Mat RS = Rm + Sm;
+  Eigen::PartialPivLU<Mat> lu(n);
+  for (int j = J - 1; j >= 0; --j) {
+    Eigen::Map<const RowMat> Aj(A + static_cast<long>(j) * nx * nx, nx, nx);
+    Eigen::Map<const RowMat> Bj(B + static_cast<long>(j) * nx * n, nx, n);
+    PB.noalias() = P * Bj;
+    H = RS;
+    H.noalias() += Bj.transpose() * PB;
+    L.noalias() = PB.transpose() * Aj;
+    rhs.leftCols(nx) = L;
+    rhs.col(nx).noalias() = Bj.transpose() * pv;
+    rhs.col(nx).noalias() += Sm * Eigen::Map<const Vec>(u + static_cast<long>(j) * n, n);
+    lu.compute(H);
+    sol.noalias() = lu.solve(rhs);
+    if (!sol.allFinite()) return j;
+    Eigen::Map<RowMat> Kj(Kg.data() + static_cast<size_t>(j) * n * nx, n, nx);
+    Eigen::Map<Vec> kj(kg.data() + static_cast<size_t>(j) * n, n);
+    Kj = sol.leftCols(nx);
+    kj = sol.col(nx);
+    T.noalias() = Aj.transpose() * P * Aj;
+    T.noalias() -= L.transpose() * Kj;
+    P = 0.5 * (T + T.transpose());
+    tmp.noalias() = Aj.transpose() * pv;
+    tmp.noalias() -= L.transpose() * kj;
+    pv = tmp;
+    if (j >= 1) {
+      P += w[j - offset] * CQC;
+      pv.head(p) += w[j - offset] * (Qm * err(j - offset));
+    }
+  }
+  Vec xi = Vec::Zero(nx), next(nx);
+  for (int j = 0; j < J; ++j) {
+    Eigen::Map<const RowMat> Aj(A + static_cast<long>(j) * nx * nx, nx, nx);
+    Eigen::Map<const RowMat> Bj(B + static_cast<long>(j) * nx * n, nx, n);
+    Eigen::Map<const RowMat> Kj(Kg.data() + static_cast<size_t>(j) * n * nx, n, nx);
+    Eigen::Map<Vec> dj(du + static_cast<long>(j) * n, n);
+    dj.noalias() = -(Kj * xi);
+    dj -= Eigen::Map<const Vec>(kg.data() + static_cast<size_t>(j) * n, n);
+    next.noalias() = Aj * xi;
+    next.noalias() += Bj * dj;
+    xi.swap(next);
+  }
+  return -1;
 }
 
 }  // namespace pdtilc

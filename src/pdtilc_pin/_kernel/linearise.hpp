@@ -46,5 +46,12 @@ void lifted_forward(int J, int nx, int n, int p, int offset, const double* A, co
                     double* y);
 void lifted_adjoint(int J, int nx, int n, int p, int offset, const double* A, const double* B, const double* lam,
                     double* g);
+// norm-optimal: du = argmin Σ ‖e + G·du‖²_Q + ‖du‖²_R + ‖u + du‖²_S by the backward Riccati sweep and the
+// forward pass of linearise.py LiftedSystem.norm_optimal (the same algebra, in the same order). e: samples × p,
+// u: samples × n, Q: p×p, R, S: n×n, w: samples (row-major); du: samples × n, zero first (rows ≥ J stay 0).
+// Returns −1, or the first step j whose Riccati solve was singular or non-finite.
+long lifted_norm_optimal(int J, int nx, int n, int p, int offset, const double* A, const double* B, const double* e,
+                         const double* u, const double* Q, const double* R, const double* S, const double* w,
+                         double* du);
 
 }  // namespace pdtilc

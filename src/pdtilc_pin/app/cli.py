@@ -303,6 +303,7 @@ def _digital_section(args: argparse.Namespace) -> tuple[str, str]:
         config,
         laws=("paper", "realisable"),
         scenarios=SCENARIOS[:3],
+        ablations=False,  # the two laws themselves (`pdtilc robustness` runs the ablations too)
         progress=lambda line: print(line, file=sys.stderr),
     )
     return report_section(rows)

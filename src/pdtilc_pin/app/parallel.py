@@ -11,13 +11,13 @@ number of cores this process may use.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
 from ..exceptions import ParameterError
 
-__all__ = ["parallel_map", "worker_count"]
+__all__ = ["parallel_imap", "parallel_map", "worker_count"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -52,3 +52,17 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], *, workers: int | Non
         return [fn(x) for x in todo]
     with ThreadPoolExecutor(max_workers=n, thread_name_prefix="pdtilc-run") as pool:
         return list(pool.map(fn, todo))
+
+
+def parallel_imap(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = None) -> Iterator[R]:
+    """:func:`parallel_map` yielding each result, in input order, as soon as it and those before it are done.
+
+    For progress in order while the runs overlap: the caller prints result k when results 0..k are in.
+    """
+    todo = list(items)
+    n = min(worker_count() if workers is None else workers, len(todo))
+    if n <= 1:
+        yield from (fn(x) for x in todo)
+        return
+    with ThreadPoolExecutor(max_workers=n, thread_name_prefix="pdtilc-run") as pool:
+        yield from pool.map(fn, todo)

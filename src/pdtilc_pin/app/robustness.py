@@ -40,7 +40,7 @@ from ..sim import PlantSettings
 from .compare import ablation_label, config_for, law_runs
 from .config import ExperimentConfig
 from .experiment import build_experiment, run_built
-from .parallel import parallel_map
+from .parallel import parallel_imap
 from .report import bandwidth_text, feedback_bandwidth, law_label, model_use_text
 
 __all__ = [
@@ -142,27 +142,25 @@ def run_robustness(
     names = tuple(laws) if laws else tuple(LAWS)
     peak, mass = peak_inverse_dynamics(config)
 
-    def one(cell: tuple[str, str, ExperimentConfig, str | None]) -> RobustnessRow:
-        row = _cell(*cell)
-        if progress is not None:
-            progress(_line(row))
-        return row
-
+    cells = [
+        (
+            scenario.name,
+            name,
+            config_for(config, name, change).with_overrides(**scenario.change(peak, mass)),
+            ablation_label(name, change) if change else None,
+        )
+        for scenario in scenarios
+        for name, change in law_runs(names, ablations=ablations)
+    ]
+    # The cells share nothing: they all overlap on the cores (app/parallel.py); the rows, and the
+    # progress lines under each scenario's heading, come in order as soon as those before are done.
     rows: list[RobustnessRow] = []
-    for scenario in scenarios:
+    for row in parallel_imap(lambda cell: _cell(*cell), cells):
         if progress is not None:
-            progress(f"== {scenario.name}")
-        cells = [
-            (
-                scenario.name,
-                name,
-                config_for(config, name, change).with_overrides(**scenario.change(peak, mass)),
-                ablation_label(name, change) if change else None,
-            )
-            for name, change in law_runs(names, ablations=ablations)
-        ]
-        # A scenario's cells share nothing: they overlap on the cores (app/parallel.py), the rows are in order.
-        rows.extend(parallel_map(one, cells))
+            if not rows or rows[-1].scenario != row.scenario:
+                progress(f"== {row.scenario}")
+            progress(_line(row))
+        rows.append(row)
     return rows
 
 
