@@ -256,3 +256,18 @@ def test_the_compiled_step_times_itself_on_the_default_clock(two_link):
         ctrl.step(i * TC, q[i], v[i])
     # A step's own time is positive and below a second (not a timing goal: benchmarks/bench_controller.py).
     assert np.all(ctrl.step_times > 0) and np.all(ctrl.step_times < 1.0)
+
+
+def test_robot_page_step_table_is_the_benchmark_json():
+    """docs/robot.md's step table quotes benchmarks/controller.json (``python benchmarks/bench_controller.py``)."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    data = json.loads((root / "benchmarks" / "controller.json").read_text(encoding="utf-8"))
+    page = (root / "docs" / "robot.md").read_text(encoding="utf-8")
+    for name, cells in data["step"]["ur5"].items():
+        c = cells["compiled"]
+        assert f"| `{name}` | {c['step_p50_us']:.2f} / {c['step_p99_us']:.2f} / {c['step_max_us']:.0f} |" in page, name
+        ms = 1e3 * data["laws"][name]["end_trial_median_s"]
+        assert f"| {ms:.1f} |" in page, name
