@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 import pdtilc_pin as p
 from pdtilc_pin.laws.realisable import model_residual
@@ -53,3 +54,16 @@ def test_model_residual_batch_equals_the_per_sample_crba_form():
         want[i] -= (np.triu(m) + np.triu(m, 1).T) @ eddot[i]
     # the kernel's batch M(q_i)·x_i (kernel.mass_times_rows) sums in another order: equal to rounding
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("d", [0, 1, 2])
+def test_batched_stability_scan_is_loop_stable_elementwise(d):
+    """sampled_loop._stable_many (one eigvals call over the scan) decides as loop_stable (np.roots) g by g."""
+    import itertools
+
+    from pdtilc_pin.laws import sampled_loop as sl
+
+    gs = np.linspace(0.0, 4.0, 401)[1:]
+    for a, mu_a, beta in itertools.product([1e-3, 0.1, 0.9], [0.0, 0.5], [1.0, 0.2]):
+        want = [sl.loop_stable(float(g), a, d, mu_a, beta) for g in gs]
+        assert list(sl._stable_many(gs, a, d, mu_a, beta)) == want, (a, d, mu_a, beta)

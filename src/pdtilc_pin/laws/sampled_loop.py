@@ -107,6 +107,36 @@ def loop_stable(g: float, a: float, d: int = 0, mu_a: float = 0.0, beta: float =
     return max_root(g, a, d, mu_a, beta) < 1.0 - 1e-12
 
 
+def _stable_many(gs: np.ndarray, a: float, d: int, mu_a: float, beta: float) -> np.ndarray:
+    """[:func:`loop_stable` (g, a, d, mu_a, beta) for g in gs], bit for bit, with one batched eigvals call.
+
+    Each P(z) is formed by :func:`loop_polynomial` and its companion matrix as ``np.roots`` forms it
+    (trailing zero coefficients stripped: roots at 0, which do not change the largest |root|), so the
+    eigenvalues are LAPACK's for the same matrices.
+    """
+    polys = [loop_polynomial(float(g), a, d, mu_a, beta) for g in gs]
+    out = np.empty(len(polys), dtype=bool)
+    by_size: dict[int, list[int]] = {}
+    stripped = []
+    for k, poly in enumerate(polys):
+        nz = np.nonzero(poly)[0]
+        poly = poly[int(nz[0]) : int(nz[-1]) + 1]
+        stripped.append(poly)
+        by_size.setdefault(len(poly), []).append(k)
+    for size, ks in by_size.items():
+        if size < 2:  # a constant: no root but the stripped zeros
+            out[ks] = True
+            continue
+        comp = np.zeros((len(ks), size - 1, size - 1))
+        if size > 2:
+            comp[:, np.arange(1, size - 1), np.arange(size - 2)] = 1.0
+        for row, k in enumerate(ks):
+            comp[row, 0, :] = -stripped[k][1:] / stripped[k][0]
+        radius = np.max(np.abs(np.linalg.eigvals(comp)), axis=1)
+        out[ks] = radius < 1.0 - 1e-12
+    return out
+
+
 def loop_gain_bound(a: float, d: int = 0, mu_a: float = 0.0, beta: float = 1.0, *, tol: float = 1e-6) -> float:
     """The largest g = Tc·μs with the loop stable on all of (0, g] at slope a (0 when none is).
 
@@ -116,7 +146,7 @@ def loop_gain_bound(a: float, d: int = 0, mu_a: float = 0.0, beta: float = 1.0, 
     if a <= 0.0:
         raise ParameterError(f"the slope a = φ'·Tc must be > 0 (a = 0 leaves a root at z = 1), got {a!r}")
     grid = np.linspace(0.0, 4.0, 401)[1:]
-    ok = [loop_stable(float(g), a, d, mu_a, beta) for g in grid]
+    ok = list(_stable_many(grid, a, d, mu_a, beta))
     if not ok[0]:
         lo, hi = 0.0, float(grid[0])
         if not loop_stable(hi * 1e-3, a, d, mu_a, beta):

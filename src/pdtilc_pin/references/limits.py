@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import kernel
 from ..exceptions import ReferenceLimitError
 from .base import sample_reference
 
@@ -60,7 +61,8 @@ def check_reference_limits(robot: Any, reference: object, times: np.ndarray) -> 
     v_bad = np.isfinite(vmax) & (np.abs(vd) > vmax * (1 + TOLERANCE))
     _raise_first(robot, times, vd, v_bad, np.broadcast_to(vmax, vd.shape), "velocity", 1)
 
-    tau = np.array([robot.inverse_dynamics(q, v, a) for q, v, a in zip(qd, vd, ad)])
+    # τ_d = RNEA(q_d, q̇_d, q̈_d) at every sample in one kernel call (Pinocchio row by row without the kernel)
+    tau = kernel.inverse_dynamics_rows(robot.model, qd, vd, ad)
     tmax = robot.effort_limits
     t_bad = np.isfinite(tmax) & (np.abs(tau) > tmax * (1 + TOLERANCE))
     _raise_first(robot, times, tau, t_bad, np.broadcast_to(tmax, tau.shape), "torque", 2)
