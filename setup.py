@@ -9,10 +9,11 @@ so at run time; set ``PDTILC_REQUIRE_KERNEL=1`` to make a failed build an error 
 One compile per machine: a built kernel is kept in a build cache and copied, not compiled
 again, by the next install whose key matches (``pip install .`` then ``pip install -e .``).
 The key is a SHA-256 of the kernel's sources and headers, the compile and link flags, the
-compiler command and its ``--version``, the Pinocchio (``pin``), ``cmeel-eigen`` and pybind11
-versions, Pinocchio's ``config.hpp`` and the Python version and extension suffix. The cache
-folder is ``$PDTILC_BUILD_CACHE`` if set, else ``$XDG_CACHE_HOME/pdtilc_pin``, else
-``~/.cache/pdtilc_pin``; ``PDTILC_BUILD_CACHE=off`` turns the cache off.
+compile and link commands (CFLAGS, CPPFLAGS and LDFLAGS included), the library folders, the
+compiler's ``--version``, the Pinocchio (``pin``), ``cmeel-eigen`` and pybind11 versions,
+Pinocchio's ``config.hpp`` and the Python version and extension suffix. The cache folder is
+``$PDTILC_BUILD_CACHE`` if set, else ``$XDG_CACHE_HOME/pdtilc_pin``, else ``~/.cache/pdtilc_pin``;
+``PDTILC_BUILD_CACHE=off`` turns the cache off.
 """
 
 from __future__ import annotations
@@ -75,7 +76,19 @@ def _kernel_key(ext: Extension, compiler_cmd: list[str]) -> str:
 
     for path in sorted(KERNEL_DIR.glob("*.[ch]pp")) + [HERE / "setup.py"]:
         add(path.name, path.read_bytes())
-    add("flags", repr((ext.extra_compile_args, ext.extra_link_args, ext.define_macros, ext.libraries)))
+    add(
+        "flags",
+        repr(
+            (
+                ext.extra_compile_args,
+                ext.extra_link_args,
+                ext.define_macros,
+                ext.libraries,
+                ext.library_dirs,
+                ext.runtime_library_dirs,
+            )
+        ),
+    )
     add("compiler", repr(compiler_cmd))
     try:
         version = subprocess.run(
@@ -120,7 +133,10 @@ class OptionalBuildExt(build_ext):
         if cache is None:
             super().build_extension(ext)
             return
-        compiler_cmd = list(getattr(self.compiler, "compiler_so", None) or [])
+        # The compile and the link command (CFLAGS, CPPFLAGS and LDFLAGS are in them).
+        compiler_cmd = list(getattr(self.compiler, "compiler_so", None) or []) + list(
+            getattr(self.compiler, "linker_so", None) or []
+        )
         key = _kernel_key(ext, compiler_cmd)
         cached = cache / f"_trial_kernel-{key}{sysconfig.get_config_var('EXT_SUFFIX') or '.so'}"
         if cached.is_file():

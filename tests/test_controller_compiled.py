@@ -271,3 +271,35 @@ def test_robot_page_step_table_is_the_benchmark_json():
         assert f"| `{name}` | {c['step_p50_us']:.2f} / {c['step_p99_us']:.2f} / {c['step_max_us']:.0f} |" in page, name
         ms = 1e3 * data["laws"][name]["end_trial_median_s"]
         assert f"| {ms:.1f} |" in page, name
+
+
+def test_a_refused_start_keeps_the_trial_and_a_failed_kernel_start_unbinds_it():
+    """start_trial checks before it changes anything; a Step.start that fails leaves the stepper stopped, never
+    pointing into the arrays of the trial it was replacing (they may be freed)."""
+    import gc
+
+    robot = p.load_robot("two_link")
+    ref = p.SinusoidReference(amplitude=np.full(2, 0.3), omega=np.array([1.0, 2.0]), offset=0.1)
+    ctrl = Controller(robot, ref, p.PredefinedTimeSurface(Ts=0.2, alpha=20.0), p.PDTypeILC.paper(), period=1e-3,
+                      duration=0.5, engine="compiled")  # fmt: skip
+    ctrl.start_trial()
+    q, v = ctrl._qd[0].copy(), ctrl._vd[0].copy()
+    ctrl.step(0.0, q, v)
+    good = ctrl.memory
+    ctrl.memory = np.zeros((ctrl.samples + 1, 2))
+    with pytest.raises(ShapeError, match="memory must have shape"):
+        ctrl.start_trial()
+    with pytest.raises(ShapeError, match="previous_command"):
+        ctrl.start_trial(previous_command=[1.0])
+    ctrl.memory = good
+    u1 = ctrl.step(1e-3, q, v)  # the trial goes on: its own log gets the command
+    np.testing.assert_array_equal(ctrl._log["u"][1], u1)
+    # The kernel's own check (a qd of another sample count) fails inside Step.start: the stepper is stopped.
+    bad = np.zeros((ctrl.samples - 1, 2))
+    with pytest.raises(ValueError, match="number of samples"):
+        kernel.start_step(ctrl._lib, ctrl._stepper, ctrl.law, ctrl.surface, position=False,
+                          inputs=(bad, bad, bad, np.zeros(ctrl.samples - 1), bad),
+                          log={name: np.zeros((ctrl.samples, 2)) for name in SIGNALS}, signals=SIGNALS,
+                          step_times=np.zeros(ctrl.samples), s0=np.zeros(2), previous=None)  # fmt: skip
+    gc.collect()
+    assert ctrl._stepper.step(2e-3, q, v) is None and kernel.STEP_STATUS[ctrl._stepper.status] == "not started"

@@ -68,7 +68,9 @@ def test_user_reference_samples_go_into_the_npz(run, tmp_path):
     doc = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert doc["format"] == 2 and doc["arrays"] == "delta5-zz-shuffle-zlib"
     ref = doc["meta"]["reference"]
-    assert ref["type"] == "sampled" and ref["positions"] == "@npz" and ref["times"] == "@npz"
+    samples, n = len(run.meta["reference"]["times"]), len(run.meta["joint_names"])
+    assert ref["type"] == "sampled"
+    assert ref["positions"] == {"@npz": [samples, n]} and ref["times"] == {"@npz": [samples]}
     assert (tmp_path / "run" / "metrics.json").stat().st_size < 20_000
     back = ILCResult.load(tmp_path / "run")
     assert back.meta["reference"] == run.meta["reference"]  # the lists are back, value for value
@@ -137,3 +139,26 @@ def test_encoded_members_are_checked_by_their_header_first(run, tmp_path):
     _replace_member(folder, "trial1_u", _header((len(blob) - 9,)) + blob[:-9].tobytes())  # truncated stream
     with pytest.raises(ResultFormatError, match=r"'trial1_u' is not an encoded array of shape \(1001, 2\)"):
         ILCResult.load(folder)
+
+
+def test_a_sampled_reference_with_its_own_sample_count_round_trips(tmp_path):
+    """A registered SampledReference (CSV, waypoints) keeps its own samples, not the run's grid: saved and loaded."""
+    robot = p.load_robot("two_link")
+    times = np.linspace(0.0, 1.0, 7)
+    ref = p.SampledReference(times=times, positions=np.column_stack([np.sin(times), np.cos(times)]))
+    result = p.run_ilc(robot, ref, p.PredefinedTimeSurface(Ts=0.4), p.PDTypeILC.paper(), trials=1, duration=1.0, seed=0)
+    result.save(tmp_path / "run")
+    back = ILCResult.load(tmp_path / "run")
+    assert back.meta["reference"] == result.meta["reference"]
+    doc = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert doc["meta"]["reference"]["times"] == {"@npz": [len(result.meta["reference"]["times"])]}
+
+
+def test_a_reference_marker_claiming_too_much_is_refused(run, tmp_path):
+    run.save(tmp_path / "run")
+    path = tmp_path / "run" / "metrics.json"
+    doc = json.loads(path.read_text())
+    doc["meta"]["reference"]["times"] = {"@npz": [10**9]}
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ResultFormatError, match="meta.reference.times"):
+        ILCResult.load(tmp_path / "run")

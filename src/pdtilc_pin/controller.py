@@ -222,6 +222,11 @@ class Controller:
         ``previous_command``: the torque the robot holds now [N·m] (the rate limit applies from it at
         t = 0); None: the first step is not rate limited.
         """
+        # Everything that can be refused is checked before any state changes (a refused start keeps the trial).
+        u_prev = None if previous_command is None else as_measured_vector(previous_command, self.n, "previous_command")
+        memory = np.ascontiguousarray(self.memory, dtype=float)
+        if memory.shape != (self.samples, self.n):
+            raise ShapeError(f"memory must have shape {(self.samples, self.n)} (samples × joints), got {memory.shape}")
         self._log = {name: np.zeros((self.samples, self.n)) for name in SIGNALS}
         if self._stepper is None:  # the Python step logs M̂(q_i) (μ from them without the kernel)
             self._log["mass"] = np.zeros((self.samples, self.n, self.n))
@@ -233,11 +238,9 @@ class Controller:
         self.step_times = np.full(self.samples, np.nan)
         self.holding = ""
         self._q_hold = None
-        self._u_prev = (
-            None if previous_command is None else as_measured_vector(previous_command, self.n, "previous_command")
-        )
+        self._u_prev = u_prev
         if self._stepper is not None:
-            self.memory = np.ascontiguousarray(self.memory, dtype=float)
+            self.memory = memory
             kernel.start_step(
                 self._lib,
                 self._stepper,

@@ -56,6 +56,8 @@ CODEC = "delta5-zz-shuffle-zlib"
 _DELTA_ORDER = 5  # measured on the paper's run: order 4 8.3 MB, 5 7.7 MB, 6 7.6 MB (zlib level 6)
 _ZLIB_LEVEL = 6
 _REFERENCE_FIELDS = ("times", "positions", "velocities", "accelerations")
+MAX_REFERENCE_VALUES = 50_000_000
+"""The most values one saved reference array may declare (400 MB of float64): a larger claim is refused."""
 
 
 def encode_array(a: np.ndarray) -> np.ndarray:
@@ -67,11 +69,12 @@ def encode_array(a: np.ndarray) -> np.ndarray:
     the 8 byte planes of z one after another, deflated (zlib).
     """
     a = np.asarray(a, dtype=np.float64)
-    x = np.ascontiguousarray(a.reshape(a.shape[0], -1).T).view(np.int64) if a.ndim else a.reshape(1, 1).view(np.int64)
+    a = a.astype("<f8", copy=False)  # the bit patterns as little-endian words, whatever the machine
+    x = np.ascontiguousarray(a.reshape(a.shape[0], -1).T).view("<i8") if a.ndim else a.reshape(1, 1).view("<i8")
     d = x.copy()
     for _ in range(_DELTA_ORDER):
         d[:, 1:] = d[:, 1:] - d[:, :-1]
-    z = ((d << 1) ^ (d >> 63)).view(np.uint64)
+    z = ((d << 1) ^ (d >> 63)).view("<u8")
     planes = np.ascontiguousarray(z.reshape(-1).view(np.uint8).reshape(-1, 8).T)
     return np.frombuffer(zlib.compress(planes.tobytes(), _ZLIB_LEVEL), dtype=np.uint8)
 
@@ -92,11 +95,11 @@ def decode_array(blob: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     rows = shape[0] if shape else 1
     cols = size // 8 // rows if rows else 0
     planes = np.frombuffer(raw, dtype=np.uint8).reshape(8, -1)
-    z = np.ascontiguousarray(planes.T).view(np.uint64).reshape(cols, rows)
-    d = (z >> np.uint64(1)).view(np.int64) ^ -(z & np.uint64(1)).view(np.int64)
+    z = np.ascontiguousarray(planes.T).view("<u8").reshape(cols, rows)
+    d = (z >> np.uint64(1)).view("<i8") ^ -(z & np.uint64(1)).view("<i8")
     for _ in range(_DELTA_ORDER):
         d = np.cumsum(d, axis=1, dtype=np.int64)
-    return np.ascontiguousarray(d.view(np.float64).T).reshape(shape)
+    return np.ascontiguousarray(d.view("<f8").T).reshape(shape).astype(np.float64, copy=False)
 
 
 def _describe(obj: object) -> object:
@@ -312,8 +315,9 @@ class ILCResult:
                     moved = dict(reference)
                     for name in _REFERENCE_FIELDS:
                         if isinstance(moved.get(name), list):
-                            arrays[f"reference_{name}"] = encode_array(np.asarray(moved[name], dtype=float))
-                            moved[name] = "@npz"
+                            values = np.asarray(moved[name], dtype=float)
+                            arrays[f"reference_{name}"] = encode_array(values)
+                            moved[name] = {"@npz": list(values.shape)}  # its own sample count, not the grid's
                     doc_dict["meta"] = {**doc_dict["meta"], "reference": moved}
                 storage.atomic_write(staging / NPZ_NAME, partial(_savez, arrays=arrays))
                 storage.fault_point("save-npz")
@@ -517,8 +521,29 @@ def _restore_reference(meta: dict[str, Any], npz: Any, path: Path) -> None:
     reference = meta.get("reference")
     if not isinstance(reference, dict):
         return
+    n = len(meta["joint_names"])
     for name in _REFERENCE_FIELDS:
-        if reference.get(name) != "@npz":
+        marker = reference.get(name)
+        if marker == "@npz":  # the first format-2 files: samples on the run's grid
+            samples = int(round(meta["duration"] / meta["dt"])) + 1
+            shape: tuple[int, ...] = (samples,) if name == "times" else (samples, n)
+        elif isinstance(marker, dict) and set(marker) == {"@npz"}:
+            dims = marker["@npz"]
+            want = 1 if name == "times" else 2
+            if (
+                not isinstance(dims, list)
+                or len(dims) != want
+                or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in dims)
+                or (want == 2 and dims[1] != n)
+                or math.prod(dims) > MAX_REFERENCE_VALUES
+            ):
+                raise ResultFormatError(
+                    f"{path}: metrics.json's meta.reference.{name} must be {{'@npz': "
+                    f"{'[samples]' if want == 1 else f'[samples, {n}]'}}} with at most {MAX_REFERENCE_VALUES} "
+                    f"values, got {marker!r}"
+                )
+            shape = tuple(dims)
+        else:
             continue
         key = f"reference_{name}"
         if key not in npz.files:
@@ -526,9 +551,6 @@ def _restore_reference(meta: dict[str, Any], npz: Any, path: Path) -> None:
         blob = npz[key]
         if blob.dtype != np.uint8 or blob.ndim != 1:
             raise ResultFormatError(f"{path}: {key!r} must be encoded bytes (uint8), got {blob.dtype} {blob.shape}")
-        samples = int(round(meta["duration"] / meta["dt"])) + 1
-        n = len(meta["joint_names"])
-        shape = (samples,) if name == "times" else (samples, n)
         try:
             reference[name] = decode_array(blob, shape).tolist()
         except ValueError as err:

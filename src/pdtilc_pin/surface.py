@@ -219,9 +219,17 @@ class PredefinedTimeSurface:
         if t_tol == 0.0 and abs(e0) <= tol:  # inside, and |e| ≤ tol is invariant from the start
             return 0.0
 
+        c, a, b, lam = self.c, self.a, self.b, self.lam
+
         def rhs(t: float, y: np.ndarray) -> np.ndarray:
             forcing = s0 * math.exp(-self.alpha * t) if self.t_delta is None or t < self.t_delta else 0.0
-            return -self.phi(y) + forcing
+            # φ(e) of :meth:`phi_dphi` on the one float, its arithmetic in its order with libm's pow (as the
+            # kernel's surface.hpp) instead of numpy's vectorised one: equal to ~1e-15, no array per call
+            e = float(y[0])
+            ae = abs(e)
+            p = ae**lam
+            mag = c * (a * ae / p + b * ae * p) if ae > 0.0 else 0.0
+            return np.array([(mag if e < 0.0 else -mag) + forcing])
 
         def integrate(t0: float, t_end: float, y0: float, events: Any = None) -> Any:
             sol = solve_ivp(rhs, (t0, t_end), [y0], method="LSODA", rtol=1e-10, atol=1e-6 * tol, dense_output=True,

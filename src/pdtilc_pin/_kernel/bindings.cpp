@@ -301,9 +301,9 @@ py::tuple lin_ideal(pdtilc::Lineariser& L, const Array& q, const Array& v, const
 
 // (J, nx, n) of a lifted system's A (J×nx×nx) and B (J×nx×n).
 std::vector<py::ssize_t> lifted_dims(const Array& A, const Array& B) {
-  if (A.ndim() != 3 || B.ndim() != 3 || A.shape(1) != A.shape(2) || B.shape(0) != A.shape(0) ||
+  if (A.ndim() != 3 || B.ndim() != 3 || A.shape(0) < 1 || A.shape(1) != A.shape(2) || B.shape(0) != A.shape(0) ||
       B.shape(1) != A.shape(1))
-    throw std::invalid_argument("kernel arguments A (J, nx, nx) and B (J, nx, n) do not match");
+    throw std::invalid_argument("kernel arguments A (J, nx, nx) and B (J, nx, n), J >= 1, do not match");
   return {A.shape(0), A.shape(1), B.shape(2)};
 }
 
@@ -390,10 +390,13 @@ struct StepObject {
   py::ssize_t n;
   double dt;
   int status = 0;
-  py::list keep;  // the bound trial's arrays
+  py::list keep;   // the bound trial's arrays (kept alive while the stepper points into them)
+  py::list bound;  // the arrays of a start() in progress: they become `keep` once it has succeeded
+
+  int samples_;
 
   StepObject(const pdtilc::ModelSpec& spec, const pdtilc::StepConfig& cfg)
-      : stepper(spec, cfg), n(stepper.nv()), dt(cfg.dt) {}
+      : stepper(spec, cfg), n(stepper.nv()), dt(cfg.dt), samples_(cfg.samples) {}
 
   // The data of a C-contiguous float64 vector of n entries, or null (no conversion, no copy).
   const double* vector_of(py::handle h) const {
@@ -408,22 +411,28 @@ struct StepObject {
       throw std::invalid_argument(std::string("kernel argument ") + name + " must be a C-contiguous float64 array");
     auto a = py::reinterpret_borrow<py::array_t<double, py::array::c_style>>(h);
     checked(a, shape, name);
-    keep.append(a);
+    bound.append(a);
     return a.mutable_data();
   }
 
   const double* input_of(const Array& a, std::vector<py::ssize_t> shape, const char* name) {
-    keep.append(a);
-    return checked(a, shape, name);
+    const double* data = checked(a, shape, name);
+    bound.append(a);
+    return data;
   }
 
   void start(const Form& f, const Surface& sf, const Array& qd, const Array& vd, const Array& ad, const Array& decay,
              const Array& memory, const py::list& rows, const py::handle& step_times,
              const py::handle& s0, const py::object& previous) {
+    // Unbind the last trial first: a start that fails below leaves the stepper stopped (its step()
+    // refuses), never pointing into arrays that Python may free.
+    stepper.stop();
+    bound = py::list();
     if (f.n != n) throw std::invalid_argument("kernel argument form has another number of joints than the model");
     if (rows.size() != 8) throw std::invalid_argument("kernel argument rows must be the 8 logs of trial.SIGNALS");
-    keep = py::list();
     const py::ssize_t samples = qd.ndim() == 2 ? qd.shape(0) : 0;
+    if (samples != static_cast<py::ssize_t>(samples_))
+      throw std::invalid_argument("kernel argument qd must have the Step's number of samples");
     pdtilc::StepTrial tr;
     tr.qd = input_of(qd, {samples, n}, "qd");
     tr.vd = input_of(vd, {samples, n}, "vd");
@@ -442,6 +451,8 @@ struct StepObject {
       tr.previous = prev.data();
     }
     stepper.start(f, sf, tr);
+    keep = bound;
+    bound = py::list();
   }
 
   py::object step(const py::handle& t, const py::handle& q, const py::handle& v) {
