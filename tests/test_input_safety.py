@@ -12,7 +12,6 @@ import math
 import re
 import tracemalloc
 import warnings
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -34,30 +33,10 @@ from pdtilc_pin.references.csv_file import CsvReference
 from pdtilc_pin.references.waypoints import WaypointReference
 from pdtilc_pin.resources import shipped_urdf
 from pdtilc_pin.results import ILCResult
+from saved_runs import as_format_1, replace_member
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_LINK_XML = shipped_urdf("two_link").read_text(encoding="utf-8")
-
-
-def as_format_1(folder):
-    """Rewrite a saved folder in format 1 (raw float64 members): the raw reader's checks are tested on it."""
-    import json as _json
-
-    from pdtilc_pin.results import decode_array
-
-    doc = _json.loads((folder / "metrics.json").read_text())
-    if doc.get("format") == 1:
-        return folder
-    meta = doc["meta"]
-    samples, n = int(round(meta["duration"] / meta["dt"])) + 1, len(meta["joint_names"])
-    shapes = {"t": (samples,), "rho": (samples,), "x0": (2 * n,), "s0": (n,)}
-    with np.load(folder / "trials.npz") as npz:
-        arrays = {k: decode_array(npz[k], shapes.get(k.split("_", 1)[1], (samples, n))) for k in npz.files}
-    np.savez(folder / "trials.npz", **arrays)
-    doc["format"] = 1
-    doc.pop("arrays", None)
-    (folder / "metrics.json").write_text(_json.dumps(doc))
-    return folder
 
 
 # -- 7. a URDF number that does not parse is refused, never read as 0 ---------------------------------------------
@@ -171,28 +150,10 @@ def _npy_header(shape: tuple[int, ...]) -> bytes:
     return buf.getvalue()
 
 
-def _replace_member(folder: Path, key: str, data: bytes | None = None, *, array: np.ndarray | None = None) -> None:
-    """Rewrite trials.npz with ``key`` replaced by raw ``data`` (or ``array``), deflate-compressed."""
-    path = folder / "trials.npz"
-    with np.load(path) as npz:
-        arrays = {k: npz[k] for k in npz.files}
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for k, value in arrays.items():
-            if k != key:
-                with zf.open(f"{k}.npy", "w") as fh:
-                    np.lib.format.write_array(fh, value)
-        with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
-            if array is not None:
-                np.lib.format.write_array(fh, array)
-            else:
-                assert data is not None
-                fh.write(data)
-
-
 def test_a_small_compressed_npz_that_decompresses_to_much_more_is_refused_before_reading(saved, tmp_path):
     """A 200 MB zero array deflates to ~0.2 MB; the load must refuse it by its header, not allocate it."""
     folder = _copy(saved, tmp_path)
-    _replace_member(folder, "trial1_q", array=np.zeros((2_500_000, 10)))
+    replace_member(folder, "trial1_q", array=np.zeros((2_500_000, 10)))
     assert (folder / "trials.npz").stat().st_size < 2_000_000
     tracemalloc.start()
     try:
@@ -206,7 +167,7 @@ def test_a_small_compressed_npz_that_decompresses_to_much_more_is_refused_before
 
 def test_an_npy_header_declaring_1e11_samples_is_a_format_error_not_memory_error(saved, tmp_path):
     folder = _copy(saved, tmp_path)
-    _replace_member(folder, "trial2_u", _npy_header((10**11, 2)) + b"\0" * 64)
+    replace_member(folder, "trial2_u", _npy_header((10**11, 2)) + b"\0" * 64)
     with pytest.raises(ResultFormatError, match=r"trial2_u' has shape \(100000000000, 2\)"):
         ILCResult.load(folder)
 
@@ -220,7 +181,7 @@ def test_an_npy_header_declaring_1e11_samples_is_a_format_error_not_memory_error
 )
 def test_members_that_are_not_what_their_header_says_are_refused(saved, tmp_path, data, message):
     folder = _copy(saved, tmp_path)
-    _replace_member(folder, "trial1_v", data)
+    replace_member(folder, "trial1_v", data)
     with pytest.raises(ResultFormatError, match=message):
         ILCResult.load(folder)
 

@@ -15,29 +15,9 @@ from pdtilc_pin import storage
 from pdtilc_pin.app.cli import main
 from pdtilc_pin.resources import shipped_urdf
 from pdtilc_pin.results import ILCResult
+from saved_runs import as_format_1
 
 TWO_LINK_XML = shipped_urdf("two_link").read_text()
-
-
-def as_format_1(folder):
-    """Rewrite a saved folder in format 1 (raw float64 members): the raw reader's checks are tested on it."""
-    import json as _json
-
-    from pdtilc_pin.results import decode_array
-
-    doc = _json.loads((folder / "metrics.json").read_text())
-    if doc.get("format") == 1:
-        return folder
-    meta = doc["meta"]
-    samples, n = int(round(meta["duration"] / meta["dt"])) + 1, len(meta["joint_names"])
-    shapes = {"t": (samples,), "rho": (samples,), "x0": (2 * n,), "s0": (n,)}
-    with np.load(folder / "trials.npz") as npz:
-        arrays = {k: decode_array(npz[k], shapes.get(k.split("_", 1)[1], (samples, n))) for k in npz.files}
-    np.savez(folder / "trials.npz", **arrays)
-    doc["format"] = 1
-    doc.pop("arrays", None)
-    (folder / "metrics.json").write_text(_json.dumps(doc))
-    return folder
 
 
 def _run(trials: int = 2, duration: float = 0.2, **kw: object) -> ILCResult:

@@ -10,6 +10,7 @@ import pytest
 import pdtilc_pin as p
 from pdtilc_pin.exceptions import ResultFormatError
 from pdtilc_pin.results import ILCResult, decode_array, encode_array
+from saved_runs import replace_member
 
 
 class Wave:
@@ -102,21 +103,6 @@ def test_unknown_formats_and_codecs_are_refused_by_name(run, tmp_path):
         ILCResult.load(tmp_path / "run")
 
 
-def _replace_member(folder, key, data: bytes) -> None:
-    import zipfile
-
-    path = folder / "trials.npz"
-    with np.load(path) as npz:
-        arrays = {k: npz[k] for k in npz.files}
-    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for k, value in arrays.items():
-            if k != key:
-                with zf.open(f"{k}.npy", "w") as fh:
-                    np.lib.format.write_array(fh, value)
-        with zf.open(f"{key}.npy", "w", force_zip64=True) as fh:
-            fh.write(data)
-
-
 def _header(shape, descr="|u1"):
     import io
 
@@ -127,16 +113,16 @@ def _header(shape, descr="|u1"):
 
 def test_encoded_members_are_checked_by_their_header_first(run, tmp_path):
     folder = run.save(tmp_path / "run")
-    _replace_member(folder, "trial1_q", _header((10**11,)) + b"\0" * 64)  # claims 100 GB
+    replace_member(folder, "trial1_q", _header((10**11,)) + b"\0" * 64)  # claims 100 GB
     with pytest.raises(ResultFormatError, match=r"'trial1_q' holds 100000000000 encoded bytes; at most \d+"):
         ILCResult.load(folder)
     folder = run.save(tmp_path / "run2")
-    _replace_member(folder, "trial1_v", _header((1001, 2), "<f8") + b"\0" * 16016)  # a raw member in format 2
+    replace_member(folder, "trial1_v", _header((1001, 2), "<f8") + b"\0" * 16016)  # a raw member in format 2
     with pytest.raises(ResultFormatError, match=r"'trial1_v' must be encoded bytes \(uint8"):
         ILCResult.load(folder)
     folder = run.save(tmp_path / "run3")
     blob = encode_array(run.trials[0].u)
-    _replace_member(folder, "trial1_u", _header((len(blob) - 9,)) + blob[:-9].tobytes())  # truncated stream
+    replace_member(folder, "trial1_u", _header((len(blob) - 9,)) + blob[:-9].tobytes())  # truncated stream
     with pytest.raises(ResultFormatError, match=r"'trial1_u' is not an encoded array of shape \(1001, 2\)"):
         ILCResult.load(folder)
 

@@ -648,31 +648,15 @@ def _check_header(npz: Any, key: str, shape: tuple[int, ...], path: Path, why: s
     gigabytes, and numpy allocates what the header declares before anything else is checked.
     A member that is not .npy at all is refused too (numpy would return its whole decompressed bytes).
     """
-    names = npz.zip.namelist()
-    member = key if key in names else f"{key}.npy"
-    if member not in names:
-        raise KeyError(key)
-    info = npz.zip.getinfo(member)
-    with npz.zip.open(member) as fh:
-        try:
-            version = np.lib.format.read_magic(fh)
-        except ValueError as err:
-            raise ResultFormatError(f"{path}: member {member!r} is not a .npy array: {err}") from err
-        if version == (1, 0):
-            found, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-        elif version in ((2, 0), (3, 0)):
-            found, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-        else:  # pragma: no cover - read_magic accepts only the versions above today
-            raise ResultFormatError(f"{path}: member {member!r} has .npy format version {version}, unknown")
-        header = fh.tell()
+    found, dtype, header, size, member = _npy_header(npz, key, path)
     if dtype != np.float64:
         raise ResultFormatError(f"{path}: array {key!r} has dtype {dtype}; float64 is expected")
     if tuple(found) != shape:
         raise ResultFormatError(f"{path}: array {key!r} has shape {tuple(found)}; {shape} is expected ({why})")
     body = 8 * math.prod(shape)
-    if info.file_size != header + body:
+    if size != header + body:
         raise ResultFormatError(
-            f"{path}: member {member!r} holds {info.file_size} bytes; its header says {header + body} "
+            f"{path}: member {member!r} holds {size} bytes; its header says {header + body} "
             f"({header} of header, {body} of float64 data): it is truncated or padded"
         )
 
