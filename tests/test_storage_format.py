@@ -148,3 +148,12 @@ def test_a_reference_marker_claiming_too_much_is_refused(run, tmp_path):
     path.write_text(json.dumps(doc))
     with pytest.raises(ResultFormatError, match="meta.reference.times"):
         ILCResult.load(tmp_path / "run")
+
+
+def test_a_reference_member_is_checked_by_its_header_first(run, tmp_path):
+    """The reference's encoded samples go through the trials' header check: more bytes than deflate could make
+    of the declared shape are refused before the member is read."""
+    run.save(tmp_path / "run")
+    replace_member(tmp_path / "run", "reference_times", array=np.zeros(1_000_000, dtype=np.uint8))
+    with pytest.raises(ResultFormatError, match=r"'reference_times' holds 1000000 encoded bytes"):
+        ILCResult.load(tmp_path / "run")

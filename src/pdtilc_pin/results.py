@@ -548,13 +548,18 @@ def _restore_reference(meta: dict[str, Any], npz: Any, path: Path) -> None:
         key = f"reference_{name}"
         if key not in npz.files:
             raise ResultFormatError(f"{path} lacks the array {key!r} that metrics.json's meta.reference names")
-        blob = npz[key]
-        if blob.dtype != np.uint8 or blob.ndim != 1:
-            raise ResultFormatError(f"{path}: {key!r} must be encoded bytes (uint8), got {blob.dtype} {blob.shape}")
-        try:
-            reference[name] = decode_array(blob, shape).tolist()
-        except ValueError as err:
-            raise ResultFormatError(f"{path}: {key!r} is not an encoded array of shape {shape}: {err}") from err
+        reference[name] = _read_encoded(npz, key, shape, path, f"meta.reference.{name}").tolist()
+
+
+def _read_encoded(npz: Any, key: str, shape: tuple[int, ...], path: Path, why: str) -> np.ndarray:
+    """The float64 array of ``shape`` encoded in member ``key``: its header checked before it is read."""
+    _check_encoded_header(npz, key, 8 * math.prod(shape), path)
+    try:
+        return decode_array(npz[key], shape)
+    except ValueError as err:
+        raise ResultFormatError(
+            f"{path}: array {key!r} is not an encoded array of shape {shape} ({why}): {err}"
+        ) from err
 
 
 def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path, *, encoded: bool = False) -> Trial:
@@ -564,15 +569,7 @@ def _read_trial(npz: Any, k: int, n: int, samples: int, path: Path, *, encoded: 
         key = f"trial{k}_{name}"
         try:
             if encoded:
-                _check_encoded_header(npz, key, 8 * math.prod(shapes[name]), path)
-                blob = npz[key]
-                try:
-                    arr = decode_array(blob, shapes[name])
-                except ValueError as err:
-                    raise ResultFormatError(
-                        f"{path}: array {key!r} is not an encoded array of shape {shapes[name]} "
-                        f"({samples} samples of {n} joints, from meta): {err}"
-                    ) from err
+                arr = _read_encoded(npz, key, shapes[name], path, f"{samples} samples of {n} joints, from meta")
             else:
                 _check_header(npz, key, shapes[name], path, f"{samples} samples of {n} joints, from meta")
                 arr = npz[key]
