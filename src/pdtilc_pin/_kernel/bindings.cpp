@@ -51,6 +51,13 @@ const typename A::value_type* checked(const A& a, std::vector<py::ssize_t> shape
   return a.data();
 }
 
+// The data of an optional array argument, checked against `shape` (None: null); `hold` keeps it alive.
+const double* optional_rows(const py::object& obj, Array& hold, std::vector<py::ssize_t> shape, const char* name) {
+  if (obj.is_none()) return nullptr;
+  hold = obj.cast<Array>();
+  return checked(hold, shape, name);
+}
+
 Mat matrix(const Array& a, py::ssize_t n, const char* name) {
   return Eigen::Map<const RowMat>(checked(a, {n, n}, name), n, n);
 }
@@ -258,11 +265,7 @@ py::tuple lin_digital(pdtilc::Lineariser& L, const Array& q, const Array& v, con
   const double* tp = checked(torque, {rows, n}, "torque");
   const Mat gp = matrix(Gp, n, "Gp"), gd = matrix(Gd, n, "Gd");
   Array darr;
-  const double* dp = nullptr;
-  if (!dist.is_none()) {
-    darr = dist.cast<Array>();
-    dp = checked(darr, {2 * N * substeps + 1, n}, "disturbance");
-  }
+  const double* dp = optional_rows(dist, darr, {2 * N * substeps + 1, n}, "disturbance");
   Array A({N, 2 * n, 2 * n}), B({N, 2 * n, n});
   long bad;
   {
@@ -284,11 +287,7 @@ py::tuple lin_ideal(pdtilc::Lineariser& L, const Array& q, const Array& v, const
   const double* vdp = checked(vd, {half, n}, "vd");
   const Mat gp = matrix(Gp, n, "Gp"), gd = matrix(Gd, n, "Gd");
   Array darr;
-  const double* dp = nullptr;
-  if (!dist.is_none()) {
-    darr = dist.cast<Array>();
-    dp = checked(darr, {half, n}, "disturbance");
-  }
+  const double* dp = optional_rows(dist, darr, {half, n}, "disturbance");
   Array A({N, 2 * n, 2 * n}), B({N, 2 * n, n}), B1({N, 2 * n, n});
   long bad;
   {
@@ -539,11 +538,7 @@ Array rows_call(const IntArray& parents, const IntArray& types, const Array& axe
   const double* qp = checked(q, {rows, n}, "q");
   const double* xp = checked(x, {rows, n}, "x");
   Array acc;
-  const double* ap = nullptr;
-  if (!a.is_none()) {
-    acc = a.cast<Array>();
-    ap = checked(acc, {rows, n}, "a");
-  }
+  const double* ap = optional_rows(a, acc, {rows, n}, "a");
   Array out({rows, n});
   double* o = out.mutable_data();
   {
