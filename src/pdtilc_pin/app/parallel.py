@@ -46,12 +46,7 @@ def parallel_map(fn: Callable[[T], R], items: Iterable[T], *, workers: int | Non
     The list is in input order; the first exception raised by ``fn`` is raised here (after the
     runs already started have finished).
     """
-    todo = list(items)
-    n = min(worker_count() if workers is None else workers, len(todo))
-    if n <= 1:
-        return [fn(x) for x in todo]
-    with ThreadPoolExecutor(max_workers=n, thread_name_prefix="pdtilc-run") as pool:
-        return list(pool.map(fn, todo))
+    return list(parallel_imap(fn, items, workers=workers))
 
 
 def parallel_imap(fn: Callable[[T], R], items: Iterable[T], *, workers: int | None = None) -> Iterator[R]:
